@@ -1,0 +1,46 @@
+# The two commands of the README:  `make reproduce`  (full paper-scale run)  and  `make test`.
+# Both create the virtual environment at .venv first; re-running is quick when nothing changed.
+PY ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+CORES ?= 2
+CONFIG ?= config/config.yaml
+
+.PHONY: env reproduce quick ci-run test lint format bench clean
+
+env: $(STAMP)
+
+$(STAMP): envs/requirements.txt pyproject.toml
+	@command -v $(PY) >/dev/null 2>&1 || { echo "error: $(PY) not found (Python 3.11 is required)"; exit 1; }
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip==24.3.1
+	$(BIN)/python -m pip install -q -r envs/requirements.txt
+	$(BIN)/python -m pip install -q --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+reproduce: env
+	$(BIN)/snakemake --cores $(CORES) --configfile $(CONFIG)
+
+quick: env
+	$(BIN)/snakemake --cores $(CORES) --configfile config/quick.yaml
+
+test: env
+	$(BIN)/python -m pytest -q
+
+lint: env
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/snakefmt --check Snakefile workflow/rules
+	$(BIN)/snakemake --lint --configfile config/ci.yaml
+
+format: env
+	$(BIN)/ruff format src tests benchmarks
+	$(BIN)/ruff check --fix src tests benchmarks
+	$(BIN)/snakefmt Snakefile workflow/rules
+
+bench: env
+	$(BIN)/cdprl bench all --json
+
+clean:
+	rm -rf results .snakemake
