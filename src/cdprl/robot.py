@@ -16,10 +16,12 @@ from typing import Any
 import numpy as np
 import yaml
 
+from cdprl.errors import CdprlError
+
 __all__ = ["Robot", "RobotConfigError", "load_robot", "robot_search_dirs"]
 
 
-class RobotConfigError(ValueError):
+class RobotConfigError(CdprlError, ValueError):
     """A robot file is missing, malformed or physically inconsistent."""
 
 

@@ -1,0 +1,28 @@
+"""``cdprl bench NAME [--json]``: run one benchmark (or ``all``) and print its figures."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+
+from cdprl.bench import NAMES
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("name", choices=[*NAMES, "all"], help="which benchmark")
+    p.add_argument("--json", action="store_true", help="print one JSON object (default: key = value lines)")
+
+
+def main(args: argparse.Namespace) -> int:
+    names = NAMES if args.name == "all" else (args.name,)
+    out: dict[str, object] = {}
+    for name in names:
+        res = importlib.import_module(f"cdprl.bench.{name}").run()
+        out.update(res if len(names) == 1 else {f"{name}.{k}": v for k, v in res.items()})
+    if args.json:
+        print(json.dumps(out, indent=None, sort_keys=False))
+    else:
+        for k, v in out.items():
+            print(f"{k} = {v}")
+    return 0
