@@ -1,0 +1,199 @@
+# cdprl — paper-scale configuration (the default; `snakemake --cores 2`).
+# Validated against workflow/schemas/config.schema.yaml before any rule runs (cdprl.config.load_config).
+# SI units (m, s, rad, N, kg) unless a key says otherwise (…_mm, …_ms, …_hz).
+# Paper: Chen, Kim, Ko, Kim, "Compensated Motion and Position Estimation of a Cable-driven Parallel Robot
+# Based on Deep Reinforcement Learning" — section numbers below refer to it.
+
+outdir: results                 # every output goes under here; ablations use results/ablations/NAME
+
+robot: ipanema2_caspr           # simulation robot: config/robots/NAME.yaml (CASPR IPAnema 2, §3.5)
+lab_robot: ipanema2_wirex       # experiment robot (measured IPAnema 2, WireX file) for the lab stage (§4)
+
+seeds: [0, 1, 2, 3, 4]          # training/evaluation seeds (one policy per seed)
+
+mdp:                            # §3.4
+  action_bound_m: 3.0e-4        # |act| < 0.3 mm per axis, mapped to [-1, 1]
+  reward_action_weight: 10.0    # c in r = -||p - p_ref|| - c act^T act (eq. 10)
+  action_delay_cycles: 1        # action executed one action cycle after it is computed (§3.1)
+
+plant:
+  mode: elastic                 # elastic (axially elastic straight cables) | flexible (ANCF cable elements)
+  ancf_elements: 4              # ANCF elements per cable in flexible mode
+  reality: true                 # true = the robot file's reality-gap section is on; false = nominal plant
+
+feasibility:
+  require: closed_form          # rule `robot` fails unless every trajectory is feasible with this method
+                                # (closed_form | improved_closed_form | none)
+
+trajectories:                   # every point is RELATIVE to the robot's home pose (config/robots/*.yaml)
+  linear:                       # §3.5, Fig. 7: 16 training lines from one start point
+    start: [0.0, 0.0, 0.0]
+    duration_s: 3.0             # = collect.linear.steps * dt_action = 300 * 10 ms (one episode)
+    # 8 ends on a horizontal ring (1 m, every 45 deg) + 8 between them (0.8 m out, +-0.6 m in z): every
+    # move is 1.0 m long, peak speed 1.875 * 1.0 / 3.0 = 0.625 m/s (DESIGN §3 worked example).
+    train_ends:
+      - [ 1.0,     0.0,     0.0]
+      - [ 0.7071,  0.7071,  0.0]
+      - [ 0.0,     1.0,     0.0]
+      - [-0.7071,  0.7071,  0.0]
+      - [-1.0,     0.0,     0.0]
+      - [-0.7071, -0.7071,  0.0]
+      - [ 0.0,    -1.0,     0.0]
+      - [ 0.7071, -0.7071,  0.0]
+      - [ 0.739,   0.306,   0.6]
+      - [ 0.306,   0.739,  -0.6]
+      - [-0.306,   0.739,   0.6]
+      - [-0.739,   0.306,  -0.6]
+      - [-0.739,  -0.306,   0.6]
+      - [-0.306,  -0.739,  -0.6]
+      - [ 0.306,  -0.739,   0.6]
+      - [ 0.739,  -0.306,  -0.6]
+    # validation: other directions (30 + 90k deg, 0.9 m out, +-0.436 m in z), also 1.0 m long
+    val_ends:
+      - [ 0.779,   0.45,    0.436]
+      - [-0.45,    0.779,  -0.436]
+      - [-0.779,  -0.45,    0.436]
+      - [ 0.45,   -0.779,  -0.436]
+  circular:                     # §3.5 eq. (13): OXY plane at home height, centred at home
+    centre: [0.0, 0.0, 0.0]
+    train_radii: [1.0, 0.8, 0.6, 0.4, 0.2]     # 1.0 - 0.2 k, k = 0..4
+    directions: [ccw, cw]                      # 5 radii x 2 directions = 10 training circles
+    val_radii: [0.9, 0.5, 0.3]                 # validation: other radii
+    val_directions: [ccw, cw]
+    start_angle_rad: 0.0        # start point home + (r, 0, 0); the episode starts at rest there
+    # Half a circle per 3 s episode: a quintic angle profile over a sweep S peaks at 1.875 S / T, so the
+    # peak speed is 1.875 * pi * r / 3 = 1.96 m/s at r = 1 m (a full circle would need 3.9 m/s, beyond
+    # what a 25 kg IPAnema-type robot does; peak acceleration here is 3.9 m/s^2 incl. centripetal).
+    sweep_rad: 3.141592653589793
+    duration_s: 3.0             # = collect.circular.steps * dt_action
+  experiment:                   # §4.1: five paths, quintic parts, 1 s stops, last part homing
+    # The paper lists the paths only as a drawing (Fig. 10b); these cover the test line's box
+    # (0..0.5, 0..1, 0..1 m) without containing it. Durations: whole seconds (multiples of the 40 ms action
+    # cycle), average speed ~0.3 m/s, peak ~0.55-0.6 m/s.
+    start: [0.0, 0.0, 0.0]
+    dwell_s: 1.0
+    paths:
+      - name: exp_path_1
+        parts:
+          - {to: [0.5, 0.0, 1.0], duration_s: 4.0}
+          - {to: [0.5, 1.0, 1.0], duration_s: 3.0}
+        homing_s: 5.0
+      - name: exp_path_2
+        parts:
+          - {to: [0.0, 1.0, 0.5], duration_s: 4.0}
+          - {to: [0.6, 0.8, 1.2], duration_s: 3.0}
+        homing_s: 5.0
+      - name: exp_path_3
+        parts:
+          - {to: [0.8, 0.5, 0.5], duration_s: 4.0}
+          - {to: [0.2, 1.2, 0.8], duration_s: 3.0}
+        homing_s: 5.0
+      - name: exp_path_4
+        parts:
+          - {to: [0.3, 0.6, 1.2], duration_s: 5.0}
+          - {to: [0.7, 1.1, 0.3], duration_s: 4.0}
+        homing_s: 5.0
+      - name: exp_path_5
+        parts:
+          - {to: [0.6, 0.4, 0.0], duration_s: 3.0}
+          - {to: [0.4, 1.2, 1.0], duration_s: 4.0}
+        homing_s: 6.0
+    test_line:                  # §4.3, Fig. 10: (0,0,0) -> (0.5, 1, 1) m, 1.5 m
+      start: [0.0, 0.0, 0.0]
+      end: [0.5, 1.0, 1.0]
+      duration_s: 5.0           # average 0.3 m/s, peak 0.56 m/s
+      hold_s: 1.0               # stay at the end point (end-point error is read after the move)
+
+collect:                        # behaviour-policy rollouts (§3.5 eq. 14, §4.1 eq. 15)
+  seed: 1000                    # dataset seed; shard k uses seed + k
+  distribution: truncnorm       # "truncated distribution" [32] for m and eta: truncnorm | uniform
+  truncnorm_sigma_frac: 0.5     # truncnorm: mean = range centre, sigma = frac * half-width
+  linear:
+    repeats: 50                 # per training trajectory: 16 x 50 = 800 episodes
+    steps: 300
+    dt_dynamics: 0.01           # s
+    dt_action: 0.01             # s
+    m_range: [0.0, 1.2e-4]      # eq. (14), per episode
+    eta: 0.03                   # eq. (14), per action on [-eta, eta]
+    shards: 4
+  circular:
+    repeats: 80                 # 10 x 80 = 800 episodes
+    steps: 300
+    dt_dynamics: 0.002
+    dt_action: 0.01
+    m_range: [0.0, 2.0e-5]
+    eta: 0.03
+    shards: 4
+  experiment:
+    repeats: 50                 # 5 paths x 50 = 250 episodes
+    dt_plc: 0.002               # PLC cycle
+    dt_action: 0.04             # action loop; 20 PLC cycles per action
+    segments: 20                # eq. (16): an action is executed in 20 segments
+    m_range: [-0.02, 0.02]      # eq. (15), per episode and axis
+    eta_frac: 0.1               # eq. (15): eta on [-0.1 m dx, 0.1 m dx]
+    shards: 2
+
+iql:                            # Table 1
+  epochs: 300
+  steps_per_epoch: 600
+  batch_size: 512
+  hidden: [256, 256]
+  device: cpu
+  torch_threads: 1              # fixed (not snakemake's threads) for bit-identical results
+  beta_conventions: [inverse, temperature]   # exp(beta A) (IQL paper) and exp(A / beta) (rlkit); first = headline
+  policies:                     # policy name -> datasets it is trained on
+    linear: [linear]
+    circular: [circular]
+    combined: [linear, circular]
+  sim:                          # overrides of cdprl.iql preset "sim" (§3.5)
+    lr_policy: 1.0e-5
+    lr_q: 2.0e-5
+    lr_v: 2.0e-5
+    policy_update_period: 3
+    discount: 0.99
+    beta: 5.0
+    expectile: 0.85
+    clip_score: 100.0
+    reward_transform: unit      # rewards min-max scaled to [0, 1]
+  experiment:                   # overrides of preset "experiment" (§4.1)
+    lr_policy: 3.0e-5
+    lr_q: 1.0e-5
+    lr_v: 1.0e-5
+    policy_update_period: 1
+    discount: 0.99
+    beta: 5.0
+    expectile: 0.85
+    clip_score: 100.0
+    reward_transform: affine    # r' = reward_scale r + reward_shift
+    reward_scale: 0.04
+    reward_shift: 2.8
+
+evaluate:
+  controllers: [open_loop, open_loop_tension, drl]
+  sets: [val]                   # simulation trajectory sets evaluated (Fig. 8)
+  episodes: 1                   # per trajectory, controller, policy and seed (policy mean action)
+  fk_max_iter: 100              # forward kinematics (Levenberg-Marquardt), Fig. 11
+  fk_tol: 1.0e-12
+
+lab:
+  source: emulated              # emulated | replay | live
+  replay_dir: null              # replay: folder with TwinCAT Scope CSV + Vicon Nexus CSV logs
+  match:                        # §4.2 timeline matching
+    threshold_mm: 0.15
+    search_before_ms: 700
+    search_after_ms: 300
+    window_s: 1.0
+  emulated:                     # emulated lab: TwinCAT-like 2 ms task + Vicon-like recorder on its own clock
+    vicon_rate_hz: 100
+    vicon_noise_mm: 0.2
+    ads_latency_ms: [13, 17]
+    clock_offset_s: 2.5
+    clock_drift_ppm: 20.0
+  live:
+    ams_net_id: ""
+    host: ""
+    port: 851
+    deadline_ms: 40
+
+figures:
+  dpi: 150

@@ -1,0 +1,259 @@
+"""Workflow configuration: load, fill defaults, validate (JSON Schema 2020-12), cross-check.
+
+The schema is ``workflow/schemas/config.schema.yaml`` (DESIGN §4 "Config"); every object in it is closed,
+so a misspelt key is an error, and ``default:`` values are filled in.  Any problem raises
+:class:`ConfigError` with ONE line naming the source, the key path and the problem, e.g.::
+
+    config/ci.yaml: collect.linear.repets: unknown key (did you mean 'repeats'?)
+    config/ci.yaml: collect.linear.eta: 'abc' is not of type 'number'
+
+The Snakefile validates through :func:`load_config` too, so the CLI and the workflow agree.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import yaml
+
+from cdprl.errors import CdprlError
+
+__all__ = [
+    "ConfigError",
+    "check_consistency",
+    "load_config",
+    "load_schema",
+    "read_yaml",
+    "schema_path",
+    "subset",
+]
+
+_MAX_MSG = 240
+
+
+class ConfigError(CdprlError, ValueError):
+    """The configuration is malformed: unknown key, wrong type, out of range, inconsistent."""
+
+
+def schema_path() -> Path:
+    """The schema file: $CDPRL_SCHEMA, else ``workflow/schemas/config.schema.yaml`` of this checkout / cwd."""
+    if env := os.environ.get("CDPRL_SCHEMA"):
+        return Path(env)
+    rel = Path("workflow") / "schemas" / "config.schema.yaml"
+    for root in (Path(__file__).resolve().parents[2], Path.cwd()):
+        if (root / rel).is_file():
+            return root / rel
+    raise ConfigError(f"{rel}: schema file not found (set CDPRL_SCHEMA)")
+
+
+def load_schema() -> dict[str, Any]:
+    return read_yaml(schema_path())
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """SafeLoader that rejects duplicate mapping keys (PyYAML silently keeps the last one)."""
+
+
+def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
+    seen: set[Any] = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}", key_node.start_mark)
+        seen.add(key)
+    return loader.construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def read_yaml(path: str | os.PathLike) -> Any:
+    """Parse a YAML file (duplicate keys rejected); one-line :class:`ConfigError` on failure."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        return yaml.load(text, Loader=_UniqueKeyLoader)  # a SafeLoader subclass
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"{path}: not valid YAML{where}: {problem}") from None
+
+
+def _with_defaults(cls: type) -> type:
+    """A validator class that fills ``default:`` values of missing properties while validating."""
+    validate_properties = cls.VALIDATORS["properties"]
+
+    def properties(validator, props, instance, schema):  # type: ignore[no-untyped-def]
+        if validator.is_type(instance, "object"):
+            for name, sub in props.items():
+                if isinstance(sub, dict) and "default" in sub and name not in instance:
+                    instance[name] = copy.deepcopy(sub["default"])
+        yield from validate_properties(validator, props, instance, schema)
+
+    return jsonschema.validators.extend(cls, {"properties": properties})
+
+
+_Validator = _with_defaults(jsonschema.Draft202012Validator)
+
+
+def _key_path(parts: Any) -> str:
+    out = ""
+    for p in parts:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+    return out or "<top level>"
+
+
+def _join(path: str, key: str) -> str:
+    return key if path == "<top level>" else f"{path}.{key}"
+
+
+def _short(text: str) -> str:
+    text = " ".join(text.split())
+    return text if len(text) <= _MAX_MSG else text[: _MAX_MSG - 3] + "..."
+
+
+def _format_error(err: jsonschema.ValidationError) -> str:
+    path = _key_path(err.absolute_path)
+    if err.validator == "additionalProperties" and isinstance(err.instance, dict):
+        known = set((err.schema.get("properties") or {}).keys())
+        unknown = sorted(k for k in err.instance if k not in known)
+        if unknown and err.schema.get("additionalProperties") is False:
+            key = str(unknown[0])
+            hint = difflib.get_close_matches(key, sorted(known), n=1)
+            tail = f" (did you mean '{hint[0]}'?)" if hint else f" (allowed: {', '.join(sorted(known))})"
+            return _short(f"{_join(path, key)}: unknown key{tail}")
+    if (
+        err.validator == "required"
+        and isinstance(err.validator_value, list)
+        and isinstance(err.instance, dict)
+    ):
+        missing = [k for k in err.validator_value if k not in err.instance]
+        if missing:
+            return f"{_join(path, missing[0])}: missing key"
+    if err.validator in ("minItems", "maxItems") and isinstance(err.instance, list):
+        bound = "at least" if err.validator == "minItems" else "at most"
+        return f"{path}: has {len(err.instance)} items, needs {bound} {err.validator_value}"
+    return _short(f"{path}: {err.message}")
+
+
+def _sort_key(err: jsonschema.ValidationError) -> tuple:
+    return (tuple(str(p) for p in err.absolute_path), str(err.validator))
+
+
+def load_config(
+    path_or_dict: str | os.PathLike | dict[str, Any], *, partial: bool = False, source: str | None = None
+) -> dict[str, Any]:
+    """Load a config file (or take a dict), fill defaults, validate, cross-check; return a new dict.
+
+    ``partial=True`` accepts a subset of the top-level sections (what a rule passes to its CLI command):
+    present sections are validated in full, missing ones are not required, cross-checks between sections
+    run only when both are present.  Raises :class:`ConfigError` (one line) on any problem.
+    """
+    if isinstance(path_or_dict, dict):
+        src = source or "config"
+        cfg = copy.deepcopy(path_or_dict)
+    else:
+        src = source or str(path_or_dict)
+        cfg = read_yaml(path_or_dict)
+        if cfg is None:
+            cfg = {}
+    if not isinstance(cfg, dict):
+        raise ConfigError(f"{src}: top level must be a mapping, got {type(cfg).__name__}")
+    schema = load_schema()
+    if partial:
+        # absent sections are neither required nor filled with defaults; unknown keys still fail
+        props = {
+            k: v if k in cfg else {kk: vv for kk, vv in v.items() if kk != "default"}
+            for k, v in schema["properties"].items()
+        }
+        schema = dict(schema, required=[], properties=props)
+    errors = sorted(_Validator(schema).iter_errors(cfg), key=_sort_key)
+    if errors:
+        raise ConfigError(f"{src}: {_format_error(errors[0])}")
+    check_consistency(cfg, src)
+    return cfg
+
+
+def _multiple(x: float, dt: float) -> bool:
+    n = round(x / dt)
+    return n >= 1 and math.isclose(n * dt, x, rel_tol=1e-9, abs_tol=1e-12)
+
+
+def check_consistency(cfg: dict[str, Any], source: str = "config") -> None:
+    """Cross-field rules the schema cannot express; one-line :class:`ConfigError` naming the key."""
+
+    def fail(key: str, msg: str) -> None:
+        raise ConfigError(f"{source}: {key}: {msg}")
+
+    col = cfg.get("collect")
+    if col is not None:
+        for kind in ("linear", "circular"):
+            c = col[kind]
+            if not _multiple(c["dt_action"], c["dt_dynamics"]):
+                fail(
+                    f"collect.{kind}.dt_action",
+                    f"{c['dt_action']} s is not a multiple of dt_dynamics {c['dt_dynamics']} s",
+                )
+            if c["m_range"][0] > c["m_range"][1]:
+                fail(f"collect.{kind}.m_range", f"low {c['m_range'][0]} exceeds high {c['m_range'][1]}")
+        e = col["experiment"]
+        if not _multiple(e["dt_action"], e["dt_plc"]):
+            fail(
+                "collect.experiment.dt_action",
+                f"{e['dt_action']} s is not a multiple of dt_plc {e['dt_plc']} s",
+            )
+        if round(e["dt_action"] / e["dt_plc"]) != e["segments"]:
+            fail(
+                "collect.experiment.segments",
+                f"{e['segments']} != dt_action / dt_plc = "
+                f"{round(e['dt_action'] / e['dt_plc'])} (eq. 16: one segment per PLC cycle)",
+            )
+        if e["m_range"][0] > e["m_range"][1]:
+            fail("collect.experiment.m_range", f"low {e['m_range'][0]} exceeds high {e['m_range'][1]}")
+    tr = cfg.get("trajectories")
+    if tr is not None and col is not None:
+        for kind in ("linear", "circular"):
+            want = col[kind]["steps"] * col[kind]["dt_action"]
+            got = tr[kind]["duration_s"]
+            if not math.isclose(got, want, rel_tol=1e-9):
+                fail(
+                    f"trajectories.{kind}.duration_s",
+                    f"{got} s must equal collect.{kind}.steps x dt_action = {want:g} s (one episode)",
+                )
+        dt = col["experiment"]["dt_action"]
+        ex = tr["experiment"]
+        checks = [("trajectories.experiment.dwell_s", ex["dwell_s"])] if ex["dwell_s"] > 0 else []
+        for i, p in enumerate(ex["paths"]):
+            checks += [
+                (f"trajectories.experiment.paths[{i}].parts[{j}].duration_s", q["duration_s"])
+                for j, q in enumerate(p["parts"])
+            ]
+            checks.append((f"trajectories.experiment.paths[{i}].homing_s", p["homing_s"]))
+        checks.append(("trajectories.experiment.test_line.duration_s", ex["test_line"]["duration_s"]))
+        if ex["test_line"]["hold_s"] > 0:
+            checks.append(("trajectories.experiment.test_line.hold_s", ex["test_line"]["hold_s"]))
+        for key, val in checks:
+            if not _multiple(val, dt):
+                fail(key, f"{val} s is not a multiple of collect.experiment.dt_action {dt} s")
+    if tr is not None:
+        names = [p["name"] for p in tr["experiment"]["paths"]]
+        for i, n in enumerate(names):
+            if n in names[:i]:
+                fail(f"trajectories.experiment.paths[{i}].name", f"duplicate path name {n!r}")
+            if n == "test_line" or n.startswith(("linear_", "circular_")):
+                fail(f"trajectories.experiment.paths[{i}].name", f"{n!r} is reserved for another set")
+
+
+def subset(cfg: dict[str, Any], keys: list[str] | tuple[str, ...]) -> dict[str, Any]:
+    """The top-level sections ``keys`` of ``cfg`` (deep copy), in the given order (what a rule passes on)."""
+    return {k: copy.deepcopy(cfg[k]) for k in keys if k in cfg}

@@ -1,0 +1,298 @@
+# JSON Schema (2020-12) of the cdprl configuration. Every object is closed (additionalProperties: false) so a
+# misspelt key is an error. `default:` values are filled in by cdprl.config.load_config (and by Snakemake's
+# validate). Cross-field checks (durations = steps x dt_action, ...) are in cdprl.config.check_consistency.
+$schema: "https://json-schema.org/draft/2020-12/schema"
+$id: "https://github.com/cdprl/cdprl/workflow/schemas/config.schema.yaml"
+title: cdprl workflow configuration
+type: object
+additionalProperties: false
+required: [robot, lab_robot, seeds, trajectories, collect, iql, evaluate]
+
+$defs:
+  vec3:
+    description: a 3-vector [x, y, z] in metres, relative to the robot's home pose
+    type: array
+    items: {type: number}
+    minItems: 3
+    maxItems: 3
+  pos_time:
+    description: a duration in seconds (> 0)
+    type: number
+    exclusiveMinimum: 0
+  range2:
+    description: "[low, high]"
+    type: array
+    items: {type: number}
+    minItems: 2
+    maxItems: 2
+  robot_name:
+    description: robot model NAME (config/robots/NAME.yaml) or a path to a robot YAML
+    type: string
+    minLength: 1
+  iql_overrides:
+    description: overrides of a cdprl.iql preset; unset keys keep the preset's value
+    type: object
+    additionalProperties: false
+    properties:
+      lr_policy: {type: number, exclusiveMinimum: 0}
+      lr_q: {type: number, exclusiveMinimum: 0}
+      lr_v: {type: number, exclusiveMinimum: 0}
+      policy_update_period: {type: integer, minimum: 1}
+      discount: {type: number, minimum: 0, maximum: 1}
+      beta: {type: number, exclusiveMinimum: 0}
+      expectile: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+      clip_score: {type: number, exclusiveMinimum: 0}
+      target_tau: {type: number, exclusiveMinimum: 0, maximum: 1}
+      update_semantics: {enum: [rlkit, jax]}
+      reward_transform: {enum: [unit, affine, none]}
+      reward_scale: {type: number}
+      reward_shift: {type: number}
+  sim_collect:
+    type: object
+    additionalProperties: false
+    required: [repeats]
+    properties:
+      repeats: {type: integer, minimum: 1, description: episodes per training trajectory}
+      steps: {type: integer, minimum: 1, default: 300, description: actions per episode}
+      dt_dynamics: {$ref: "#/$defs/pos_time", description: "plant integration step [s]"}
+      dt_action: {$ref: "#/$defs/pos_time", default: 0.01, description: "action interval [s]"}
+      m_range: {$ref: "#/$defs/range2", description: "eq. (14): m per episode on [low, high]"}
+      eta: {type: number, minimum: 0, default: 0.03, description: "eq. (14): eta per action on [-eta, eta]"}
+      shards: {type: integer, minimum: 1, default: 1, description: dataset shards (parallel collect jobs)}
+
+properties:
+  outdir:
+    description: folder for every output; ablations use results/ablations/NAME
+    type: string
+    minLength: 1
+    default: results
+  robot: {$ref: "#/$defs/robot_name", default: ipanema2_caspr, description: simulation robot}
+  lab_robot: {$ref: "#/$defs/robot_name", default: ipanema2_wirex, description: experiment robot}
+  seeds:
+    description: training / evaluation seeds
+    type: array
+    items: {type: integer, minimum: 0}
+    minItems: 1
+    uniqueItems: true
+
+  mdp:
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      action_bound_m: {type: number, exclusiveMinimum: 0, default: 3.0e-4}
+      reward_action_weight: {type: number, minimum: 0, default: 10.0}
+      action_delay_cycles: {type: integer, minimum: 0, default: 1}
+
+  plant:
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      mode: {enum: [elastic, flexible], default: elastic}
+      ancf_elements: {type: integer, minimum: 1, maximum: 64, default: 4}
+      reality: {type: boolean, default: true, description: reality gap on (true) or nominal plant (false)}
+
+  feasibility:
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      require: {enum: [closed_form, improved_closed_form, none], default: closed_form}
+
+  trajectories:
+    type: object
+    additionalProperties: false
+    required: [linear, circular, experiment]
+    properties:
+      linear:
+        type: object
+        additionalProperties: false
+        required: [train_ends, val_ends]
+        properties:
+          start: {$ref: "#/$defs/vec3", default: [0.0, 0.0, 0.0]}
+          duration_s: {$ref: "#/$defs/pos_time", default: 3.0}
+          train_ends: {type: array, items: {$ref: "#/$defs/vec3"}, minItems: 1}
+          val_ends: {type: array, items: {$ref: "#/$defs/vec3"}, minItems: 1}
+      circular:
+        type: object
+        additionalProperties: false
+        required: [train_radii, val_radii]
+        properties:
+          centre: {$ref: "#/$defs/vec3", default: [0.0, 0.0, 0.0]}
+          train_radii: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 1}
+          directions:
+            type: array
+            items: {enum: [ccw, cw]}
+            minItems: 1
+            uniqueItems: true
+            default: [ccw, cw]
+          val_radii: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 1}
+          val_directions:
+            type: array
+            items: {enum: [ccw, cw]}
+            minItems: 1
+            uniqueItems: true
+            default: [ccw, cw]
+          start_angle_rad: {type: number, default: 0.0}
+          sweep_rad: {type: number, exclusiveMinimum: 0, maximum: 6.283185307179586, default: 3.141592653589793}
+          duration_s: {$ref: "#/$defs/pos_time", default: 3.0}
+      experiment:
+        type: object
+        additionalProperties: false
+        required: [paths, test_line]
+        properties:
+          start: {$ref: "#/$defs/vec3", default: [0.0, 0.0, 0.0]}
+          dwell_s: {type: number, minimum: 0, default: 1.0, description: "stop between two parts [s]"}
+          paths:
+            type: array
+            minItems: 1
+            items:
+              type: object
+              additionalProperties: false
+              required: [name, parts, homing_s]
+              properties:
+                name: {type: string, pattern: "^[A-Za-z0-9_]+$"}
+                parts:
+                  type: array
+                  minItems: 1
+                  items:
+                    type: object
+                    additionalProperties: false
+                    required: [to, duration_s]
+                    properties:
+                      to: {$ref: "#/$defs/vec3"}
+                      duration_s: {$ref: "#/$defs/pos_time"}
+                homing_s: {$ref: "#/$defs/pos_time", description: "duration of the last part, back home [s]"}
+          test_line:
+            type: object
+            additionalProperties: false
+            required: [end, duration_s]
+            properties:
+              start: {$ref: "#/$defs/vec3", default: [0.0, 0.0, 0.0]}
+              end: {$ref: "#/$defs/vec3"}
+              duration_s: {$ref: "#/$defs/pos_time"}
+              hold_s: {type: number, minimum: 0, default: 1.0}
+
+  collect:
+    type: object
+    additionalProperties: false
+    required: [linear, circular, experiment]
+    properties:
+      seed: {type: integer, minimum: 0, default: 1000}
+      distribution: {enum: [truncnorm, uniform], default: truncnorm}
+      truncnorm_sigma_frac: {type: number, exclusiveMinimum: 0, default: 0.5}
+      linear:
+        $ref: "#/$defs/sim_collect"
+        properties:
+          dt_dynamics: {default: 0.01}
+          m_range: {default: [0.0, 1.2e-4]}
+      circular:
+        $ref: "#/$defs/sim_collect"
+        properties:
+          dt_dynamics: {default: 0.002}
+          m_range: {default: [0.0, 2.0e-5]}
+      experiment:
+        type: object
+        additionalProperties: false
+        required: [repeats]
+        properties:
+          repeats: {type: integer, minimum: 1, default: 50}
+          dt_plc: {$ref: "#/$defs/pos_time", default: 0.002}
+          dt_action: {$ref: "#/$defs/pos_time", default: 0.04}
+          segments: {type: integer, minimum: 1, default: 20}
+          m_range: {$ref: "#/$defs/range2", default: [-0.02, 0.02]}
+          eta_frac: {type: number, minimum: 0, default: 0.1}
+          shards: {type: integer, minimum: 1, default: 1}
+
+  iql:
+    type: object
+    additionalProperties: false
+    required: [epochs, steps_per_epoch]
+    properties:
+      epochs: {type: integer, minimum: 1}
+      steps_per_epoch: {type: integer, minimum: 1}
+      batch_size: {type: integer, minimum: 1, default: 512}
+      hidden: {type: array, items: {type: integer, minimum: 1}, minItems: 1, default: [256, 256]}
+      device: {enum: [cpu, cuda, auto], default: cpu}
+      torch_threads: {type: integer, minimum: 1, default: 1}
+      beta_conventions:
+        type: array
+        items: {enum: [inverse, temperature]}
+        minItems: 1
+        uniqueItems: true
+        default: [inverse]
+      policies:
+        type: object
+        default: {linear: [linear], circular: [circular], combined: [linear, circular]}
+        propertyNames: {pattern: "^[A-Za-z0-9_]+$"}
+        additionalProperties:
+          type: array
+          items: {enum: [linear, circular]}
+          minItems: 1
+          uniqueItems: true
+      sim: {$ref: "#/$defs/iql_overrides", default: {}}
+      experiment: {$ref: "#/$defs/iql_overrides", default: {}}
+
+  evaluate:
+    type: object
+    additionalProperties: false
+    properties:
+      controllers:
+        type: array
+        items: {enum: [open_loop, open_loop_tension, drl]}
+        minItems: 1
+        uniqueItems: true
+        default: [open_loop, open_loop_tension, drl]
+      sets:
+        type: array
+        items: {enum: [train, val]}
+        minItems: 1
+        uniqueItems: true
+        default: [val]
+      episodes: {type: integer, minimum: 1, default: 1}
+      fk_max_iter: {type: integer, minimum: 1, default: 100}
+      fk_tol: {type: number, exclusiveMinimum: 0, default: 1.0e-12}
+
+  lab:
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      source: {enum: [emulated, replay, live], default: emulated}
+      replay_dir: {type: ["string", "null"], default: null}
+      match:
+        type: object
+        additionalProperties: false
+        default: {}
+        properties:
+          threshold_mm: {type: number, exclusiveMinimum: 0, default: 0.15}
+          search_before_ms: {type: number, minimum: 0, default: 700}
+          search_after_ms: {type: number, minimum: 0, default: 300}
+          window_s: {$ref: "#/$defs/pos_time", default: 1.0}
+      emulated:
+        type: object
+        additionalProperties: false
+        default: {}
+        properties:
+          vicon_rate_hz: {type: number, exclusiveMinimum: 0, default: 100}
+          vicon_noise_mm: {type: number, minimum: 0, default: 0.2}
+          ads_latency_ms: {$ref: "#/$defs/range2", default: [13, 17]}
+          clock_offset_s: {type: number, default: 2.5}
+          clock_drift_ppm: {type: number, default: 20.0}
+      live:
+        type: object
+        additionalProperties: false
+        default: {}
+        properties:
+          ams_net_id: {type: string, default: ""}
+          host: {type: string, default: ""}
+          port: {type: integer, minimum: 1, maximum: 65535, default: 851}
+          deadline_ms: {type: number, exclusiveMinimum: 0, default: 40}
+
+  figures:
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      dpi: {type: integer, minimum: 30, maximum: 1200, default: 150}
