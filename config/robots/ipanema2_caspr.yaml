@@ -65,4 +65,23 @@ winch:
   control_period: 0.002                  # s, PLC cycle (paper §3.1)
 
 # The plant's deviations from the nominal model above (DESIGN §3, "reality gap"). Each switchable alone.
-reality: {}
+reality:
+  seed: 7                                # draws the anchor calibration errors and sensor biases (fixed per robot)
+  stiffness:                             # rope modulus known to ~15 %: braided Dyneema creeps and stiffens
+    scale: 0.8                           #   with load history; true EA = 0.8 x nominal
+  drum_radius:                           # drum radius / rope-layer diameter tolerance of +-0.25 mm on a
+    rel: [0.004, -0.003, 0.005, -0.002, 0.003, -0.004, 0.002, -0.005]   # +-0.25 mm on a 50 mm drum: +-0.5 %
+  anchors:                               # frame anchors surveyed to ~5 mm (1 sigma), platform anchors to 1 mm
+    base_sigma: 0.005
+    platform_sigma: 0.001
+  pulley:                                # swivelling exit pulleys at the base anchors; the nominal model
+    radius: 0.04                         #   uses fixed points a_i (radius of IPAnema-type pulleys, ~40 mm)
+  payload:                               # a tool/payload 10 % heavier than modelled, COM 2 cm lower
+    rel: 0.10
+    com_offset: [0.0, 0.0, -0.02]
+  servo_lag: {}                          # the drives' position loop runs without velocity feed-forward:
+                                         #   following error v / K_v (K_v = winch.servo.position_gain)
+  sensor_noise:                          # tension sensors: 2 N noise + 1 % gain error; mocap 0.2 mm
+    tension_sigma: 2.0
+    tension_bias_rel: 0.01
+    mocap_sigma: 0.0002

@@ -136,8 +136,10 @@ def _from_dict(data: dict[str, Any], src: str) -> Robot:
     m_cables = a.shape[0]
     b = _arr(data, "platform_anchors", (m_cables, 3), src)
     if m_cables < 7:
-        raise RobotConfigError(f"{src}: field 'base_anchors' has {m_cables} cables; a fully constrained "
-                               "spatial robot needs at least 7")
+        raise RobotConfigError(
+            f"{src}: field 'base_anchors' has {m_cables} cables; a fully constrained "
+            "spatial robot needs at least 7"
+        )
     inertia = _arr(data, "inertia", (3, 3), src)
     if not np.allclose(inertia, inertia.T) or np.any(np.linalg.eigvalsh(inertia) <= 0):
         raise RobotConfigError(f"{src}: field 'inertia' must be symmetric positive definite [kg m^2]")

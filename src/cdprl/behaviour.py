@@ -1,0 +1,81 @@
+"""Behaviour policies that explore the compensation space for the offline datasets (paper §3.5, §4.1).
+
+Each returns the position compensation act (3,) [m] to execute for one action cycle, from reference
+quantities only (the behaviour policies are open loop in the state):
+
+* simulation, eq. (14): act = (1 + eta) m a, with a the reference acceleration [m/s^2], m [s^2] drawn once
+  per episode on ``m_range`` and eta drawn per action on [-eta, eta];
+* experiment, eq. (15): act_j = m_j dx_j + eta_j per axis j, with dx the reference displacement over the
+  action cycle [m], m_j per episode on ``m_range`` and eta_j per action on [-f m_j dx_j, f m_j dx_j]
+  (f = ``eta_frac``); no behaviour action on a homing segment.
+
+"Truncated distribution" [32]: a normal centred on the interval with sigma = ``sigma_frac`` x half-width,
+truncated to the interval (or uniform), sampled by inverse CDF from the episode's generator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import truncnorm
+
+from cdprl.errors import CdprlError
+
+__all__ = ["ExperimentBehaviour", "SimBehaviour", "sample_truncated"]
+
+
+def sample_truncated(
+    rng: np.random.Generator, lo: float, hi: float, size, dist: str, sigma_frac: float
+) -> np.ndarray:
+    """Draw from the truncated distribution on [lo, hi] (``truncnorm`` or ``uniform``)."""
+    u = rng.uniform(size=size)
+    if hi <= lo:
+        return np.full(size, lo, dtype=float)
+    if dist == "uniform":
+        return lo + (hi - lo) * u
+    if dist != "truncnorm":
+        raise CdprlError(f"collect.distribution: unknown '{dist}' (truncnorm | uniform)")
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    sigma = sigma_frac * half
+    a, b = (lo - mid) / sigma, (hi - mid) / sigma
+    return truncnorm.ppf(u, a, b, loc=mid, scale=sigma)
+
+
+@dataclass
+class SimBehaviour:
+    """Eq. (14): act = (1 + eta) m a_ref."""
+
+    m_range: tuple[float, float]
+    eta: float
+    dist: str = "truncnorm"
+    sigma_frac: float = 0.5
+
+    def reset(self, rng: np.random.Generator) -> None:
+        self.rng = rng
+        self.m = float(sample_truncated(rng, *self.m_range, 1, self.dist, self.sigma_frac)[0])
+
+    def __call__(self, acc_ref: np.ndarray, dx_ref: np.ndarray, homing: bool) -> np.ndarray:
+        eta = sample_truncated(self.rng, -self.eta, self.eta, 1, self.dist, self.sigma_frac)[0]
+        return (1.0 + eta) * self.m * np.asarray(acc_ref[:3], float)
+
+
+@dataclass
+class ExperimentBehaviour:
+    """Eq. (15): act_j = m_j dx_j + eta_j, eta_j on [-f m_j dx_j, f m_j dx_j]; zero on homing segments."""
+
+    m_range: tuple[float, float]
+    eta_frac: float
+    dist: str = "truncnorm"
+    sigma_frac: float = 0.5
+
+    def reset(self, rng: np.random.Generator) -> None:
+        self.rng = rng
+        self.m = sample_truncated(rng, *self.m_range, 3, self.dist, self.sigma_frac)
+
+    def __call__(self, acc_ref: np.ndarray, dx_ref: np.ndarray, homing: bool) -> np.ndarray:
+        xi = sample_truncated(self.rng, -self.eta_frac, self.eta_frac, 3, self.dist, self.sigma_frac)
+        if homing:
+            return np.zeros(3)
+        base = self.m * np.asarray(dx_ref[:3], float)
+        return base + xi * np.abs(base)

@@ -1,0 +1,374 @@
+"""The Exudyn plant: an eight-cable robot with elastic, tension-only cables driven by winch servos.
+
+Built top to bottom in physical order (Exudyn's examples style): ground and platform, winches, cables,
+servo drives, then the solver.  All numbers come from the robot YAML; the differences from the nominal
+model come from its reality section (:mod:`cdprl.reality`).
+
+Model (SI units):
+
+* platform: rigid body (mass, inertia about the COM, COM offset), gravity -z;
+* cable i: ``ObjectConnectorReevingSystemSprings`` from base anchor a_i to platform anchor b_i, force
+  EA (L - L0)/L0 + DA (dL/dt - dL0/dt)/L0, tension-only (tanh regularisation, 1 N); its unstretched length
+  L0 = L_ref + u_i follows the winch coordinate u_i (paid-out cable, m);
+* winch i: one coordinate u_i with the drum and motor inertia reflected to the cable (mass J/r^2);
+* drive i: cascaded position loop of the servo drive: a velocity command K_v (c_i - u_i) (+ the command's
+  own velocity unless ``servo_lag``) tracked by a stiff velocity loop of gain K_vel, plus the holding
+  force (feed-forward of the cable tension, corrected by an integral of the position error updated every
+  control chunk, i.e. the PI of the PLC).  The command c_i(t) is a ramp per control chunk (the PLC
+  interpolating between cycles); it is realised by a command coordinate driven at constant velocity by a
+  velocity-level coordinate constraint, so no Python runs inside a chunk.
+* pulleys (reality gap): the pose-dependent extra path length over each swivelling pulley is applied to
+  L_ref at every chunk.
+
+The plant knows nothing about trajectories or policies: it takes cable-length commands in *encoder*
+length (what the PLC commands) and returns sensor readings.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import exudyn as exu
+import numpy as np
+from exudyn.itemInterface import (
+    LoadCoordinate,
+    MarkerBodyRigid,
+    MarkerNodeCoordinate,
+    NodeGenericODE2,
+    NodePointGround,
+    ObjectConnectorCoordinate,
+    ObjectConnectorCoordinateSpringDamper,
+    ObjectConnectorReevingSystemSprings,
+    ObjectGround,
+    ObjectMass1D,
+)
+from exudyn.rigidBodyUtilities import RigidBodyInertia
+
+from cdprl.errors import CdprlError
+from cdprl.kinematics import inverse_kinematics, rotation_matrix
+from cdprl.reality import TrueModel
+from cdprl.robot import Robot
+from cdprl.statics import cable_paths, static_equilibrium
+
+__all__ = ["ElasticPlant", "PlantState", "euler_xyz_from_matrix"]
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """Sensor readings and true state after a chunk (SI). Encoders/tensions as the PLC sees them."""
+
+    t: float  # s
+    pose: np.ndarray  # (6,) true platform pose [m, rad]
+    velocity: np.ndarray  # (3,) true platform velocity [m/s]
+    encoders: np.ndarray  # (m,) encoder cable lengths [m] (nominal drum radius, quantised)
+    tensions: np.ndarray  # (m,) measured tensions [N] (noise, bias)
+    true_tensions: np.ndarray  # (m,) N
+    winch: np.ndarray  # (m,) true paid-out length u [m]
+
+
+def euler_xyz_from_matrix(R: np.ndarray) -> np.ndarray:
+    """Angles (alpha, beta, gamma) with R = Rx(alpha) Ry(beta) Rz(gamma) (|beta| < pi/2)."""
+    beta = np.arcsin(np.clip(R[0, 2], -1.0, 1.0))
+    alpha = np.arctan2(-R[1, 2], R[2, 2])
+    gamma = np.arctan2(-R[0, 1], R[0, 0])
+    return np.array([alpha, beta, gamma])
+
+
+class ElasticPlant:
+    """Exudyn model of the robot with elastic cables; one instance per episode.
+
+    Args:
+        robot: the nominal model (geometry the encoders are calibrated against, servo data).
+        true: the plant's true parameters (:func:`cdprl.reality.true_model`).
+        dt: integration step [s] (paper: 10 ms for linear, 2 ms for circular / PLC cycle).
+        start_commands: encoder-length commands (m,) [m] at t = 0; the platform starts at rest in the
+            static equilibrium these commands give (encoders homed at ``robot.home``).
+        rng: noise generator (tension and motion-capture noise).
+    """
+
+    def __init__(
+        self, robot: Robot, true: TrueModel, dt: float, start_commands: np.ndarray, rng: np.random.Generator
+    ) -> None:
+        self.robot, self.true, self.dt, self.rng = robot, true, float(dt), rng
+        m = robot.n_cables
+        servo = robot.winch["servo"]
+        self.k_pos = float(servo["position_gain"])  # 1/s
+        self.k_vel = float(servo["velocity_gain"])  # N s/m
+        self.t_int = float(servo["integral_time"])  # s
+        self.enc_quantum = 2 * np.pi * robot.winch["drum_radius"] / robot.winch["encoder_counts_per_rev"]
+        ea = true.stiffness
+
+        # --- homing: platform exactly at home with the nominal closed-form pretension (calibration) ---
+        from cdprl.tension import closed_form, gravity_wrench  # local: tension imports kinematics
+
+        home = robot.home
+        f_home, ok = closed_form(robot, home, gravity_wrench(robot, home), robot.f_min, robot.f_max)
+        if not ok:
+            raise CdprlError(f"{robot.source}: closed form infeasible at home {home.tolist()}")
+        self.enc_home = inverse_kinematics(robot, home)  # encoders read the nominal lengths at home
+        path_home = self._paths(home)[0]
+        self.l0_home = path_home / (1.0 + f_home / ea)  # true unstretched length at home
+
+        # --- start: quasi-static move to the start commands ---
+        u0 = self.winch_from_commands(np.asarray(start_commands, float))
+        pose0, f0 = static_equilibrium(
+            true.base_anchors,
+            true.platform_anchors,
+            self.l0_home + u0,
+            ea,
+            true.mass,
+            true.com,
+            robot.gravity,
+            home,
+            true.pulley_radius,
+            true.pulley_axes,
+        )
+        self._build(pose0, u0, f0)
+        self.cmd = u0.copy()
+        self.hold = -f0.copy()  # integral of the drives' velocity loops [N]: holds the cable tension
+        self._u_prev, self._cmd_prev = u0.copy(), u0.copy()
+        self.t = 0.0
+        self.m = m
+        self._last_chunk = 0.0
+        self._error = None
+
+    # ---------------------------------------------------------------- geometry helpers
+    def _paths(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        R = rotation_matrix(pose[3:6])
+        pts = pose[:3] + self.true.platform_anchors @ R.T
+        lengths, _ = cable_paths(self.true.base_anchors, pts, self.true.pulley_radius, self.true.pulley_axes)
+        straight = np.linalg.norm(pts - self.true.base_anchors, axis=-1)
+        return lengths, lengths - straight
+
+    def winch_from_commands(self, enc_cmd: np.ndarray) -> np.ndarray:
+        """True paid-out length u [m] that the drive reaches for encoder-length commands [m]."""
+        return (enc_cmd - self.enc_home) * self.true.drum_scale
+
+    # ---------------------------------------------------------------- model
+    def _build(self, pose0: np.ndarray, u0: np.ndarray, f0: np.ndarray) -> None:
+        r, tm = self.robot, self.true
+        m = r.n_cables
+        sc = exu.SystemContainer()
+        mbs = sc.AddSystem()
+        o_ground = mbs.AddObject(ObjectGround())
+        n_ground = mbs.AddNode(NodePointGround(referenceCoordinates=[0.0, 0.0, 0.0]))
+        m_ground = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=n_ground, coordinate=0))
+
+        inertia = RigidBodyInertia(mass=tm.mass, inertiaTensor=r.inertia, com=tm.com, inertiaTensorAtCOM=True)
+        body = mbs.CreateRigidBody(
+            inertia=inertia,
+            referencePosition=list(pose0[:3]),
+            referenceRotationMatrix=rotation_matrix(pose0[3:6]),
+            gravity=[0.0, 0.0, -r.gravity],
+            nodeType=exu.NodeType.RotationRotationVector,
+            returnDict=True,
+        )
+        self.o_body, self.n_body = body["bodyNumber"], body["nodeNumber"]
+
+        _, pulley0 = self._paths(pose0)
+        self.l_ref = self.l0_home - pulley0  # L0 = L_ref + u ; the pulley's extra path shortens the span
+        da = r.cable["damping_ratio"] * tm.stiffness
+        axes = exu.Vector3DList([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
+        self.n_winch, self.n_cmd, self.o_cable, self.o_cmd, self.l_hold = [], [], [], [], []
+        for i in range(m):
+            # winch: paid-out length u_i, reflected drum + motor mass
+            n_w = mbs.AddNode(
+                NodeGenericODE2(
+                    referenceCoordinates=[0.0],
+                    initialCoordinates=[float(u0[i])],
+                    initialCoordinates_t=[0.0],
+                    numberOfODE2Coordinates=1,
+                )
+            )
+            mbs.AddObject(ObjectMass1D(nodeNumber=n_w, mass=r.winch["reflected_mass"]))
+            m_w = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=n_w, coordinate=0))
+            # cable from base anchor to platform anchor, unstretched length L_ref + u
+            m_a = mbs.AddMarker(MarkerBodyRigid(bodyNumber=o_ground, localPosition=list(tm.base_anchors[i])))
+            m_b = mbs.AddMarker(
+                MarkerBodyRigid(bodyNumber=self.o_body, localPosition=list(tm.platform_anchors[i]))
+            )
+            o_c = mbs.AddObject(
+                ObjectConnectorReevingSystemSprings(
+                    markerNumbers=[m_a, m_b, m_w, m_ground],
+                    hasCoordinateMarkers=True,
+                    coordinateFactors=[1.0, 0.0],
+                    stiffnessPerLength=tm.stiffness,
+                    dampingPerLength=da,
+                    referenceLength=float(self.l_ref[i]),
+                    regularizationForce=1.0,
+                    sheavesAxes=axes,
+                    sheavesRadii=[0.0, 0.0],
+                )
+            )
+            # drive: command coordinate moving at a set velocity (ramp per chunk)
+            n_c = mbs.AddNode(
+                NodeGenericODE2(
+                    referenceCoordinates=[0.0],
+                    initialCoordinates=[float(u0[i])],
+                    initialCoordinates_t=[0.0],
+                    numberOfODE2Coordinates=1,
+                )
+            )
+            mbs.AddObject(ObjectMass1D(nodeNumber=n_c, mass=1.0))
+            m_c = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=n_c, coordinate=0))
+            o_v = mbs.AddObject(
+                ObjectConnectorCoordinate(markerNumbers=[m_ground, m_c], offset=0.0, velocityLevel=True)
+            )
+            # position loop K_v * K_vel as a spring to the command, velocity loop as a damper
+            mbs.AddObject(
+                ObjectConnectorCoordinateSpringDamper(
+                    markerNumbers=[m_c, m_w], stiffness=self.k_pos * self.k_vel, damping=0.0
+                )
+            )
+            damp_to = m_ground if tm.servo_lag else m_c  # velocity feed-forward unless the lag gap is on
+            mbs.AddObject(
+                ObjectConnectorCoordinateSpringDamper(
+                    markerNumbers=[damp_to, m_w], stiffness=0.0, damping=self.k_vel
+                )
+            )
+            # holding force: the cable pulls the drum towards paying out (+u); the drive holds against it
+            self.l_hold.append(mbs.AddLoad(LoadCoordinate(markerNumber=m_w, load=-float(f0[i]))))
+            self.n_winch.append(n_w)
+            self.n_cmd.append(n_c)
+            self.o_cable.append(o_c)
+            self.o_cmd.append(o_v)
+        mbs.Assemble()
+
+        s = exu.SimulationSettings()
+        ti = s.timeIntegration
+        ti.numberOfSteps = 1
+        ti.endTime = self.dt
+        ti.verboseMode = 0
+        ti.newton.relativeTolerance = 1e-6
+        ti.newton.absoluteTolerance = 1e-6  # notes/exudyn.md pitfall 1: 1e-10 fails at kN forces
+        ti.generalizedAlpha.spectralRadius = 0.8
+        s.solutionSettings.writeSolutionToFile = False
+        s.parallel.numberOfThreads = 1
+        s.linearSolver.solverType = exu.LinearSolverType.EXUdense
+        s.displayComputationTime = False
+        s.displayStatistics = False
+        self.sc, self.mbs, self.settings = sc, mbs, s
+        self.solver = exu.MainSolverImplicitSecondOrder()
+        self.solver.InitializeSolver(mbs, s)
+
+    # ---------------------------------------------------------------- stepping
+    def _chunk_start(self, enc_cmd_end: np.ndarray, duration: float) -> None:
+        """At a chunk boundary: PI update of the drives, ramp the commands to ``enc_cmd_end`` over the chunk."""
+        mbs = self.mbs
+        if self.t > 0.0:
+            # PI velocity loop of the drive, integral updated once per chunk: dI = K_vel / T_i * int(v_cmd - v)
+            # with v_cmd = K_v (c - u) (+ dc/dt with feed-forward); holds the static load without
+            # removing the position loop's following error v / K_v when feed-forward is off.
+            u = self._winch()
+            dv = self.k_pos * (self.cmd - u) * self._last_chunk - (u - self._u_prev)
+            if not self.true.servo_lag:
+                dv += self.cmd - self._cmd_prev
+            self.hold += self.k_vel / self.t_int * dv
+            for i in range(self.m):
+                mbs.SetLoadParameter(self.l_hold[i], "load", float(self.hold[i]))
+        self._u_prev = self._winch()
+        self._cmd_prev = self.cmd
+        target = self.winch_from_commands(np.asarray(enc_cmd_end, float))
+        vel = (target - self.cmd) / duration
+        for i in range(self.m):
+            mbs.SetObjectParameter(self.o_cmd[i], "offset", float(vel[i]))
+        if self.true.pulley_radius > 0.0:
+            _, pulley = self._paths(self._pose())
+            for i in range(self.m):
+                mbs.SetObjectParameter(self.o_cable[i], "referenceLength", float(self.l0_home[i] - pulley[i]))
+        self.cmd = target
+        self._last_chunk = duration
+
+    def _steps(self, duration: float) -> int:
+        n = int(round(duration / self.dt))
+        if n < 1 or abs(n * self.dt - duration) > 1e-9:
+            raise CdprlError(f"plant: chunk {duration} s is not a multiple of the step {self.dt} s")
+        return n
+
+    def _solve(self, t_end: float, n_steps: int) -> None:
+        self.solver.it.endTime = t_end
+        self.solver.it.numberOfSteps = n_steps
+        try:
+            ok = self.solver.SolveSteps(self.mbs, self.settings)
+        except Exception as exc:  # Exudyn raises for singular Jacobians / diverging Newton
+            raise PlantFailure(f"solver failure before t = {t_end:.3f} s: {exc}") from None
+        if not ok and self._error is None:
+            raise PlantFailure(f"solver failure before t = {t_end:.3f} s (Newton did not converge)")
+
+    def advance(self, enc_cmd_end: np.ndarray, duration: float) -> PlantState:
+        """Ramp the drive commands linearly to ``enc_cmd_end`` (encoder lengths, m) over ``duration`` s.
+
+        One solver call per chunk (flexible, for step-by-step use such as the gymnasium env).
+        """
+        n = self._steps(duration)
+        self._chunk_start(enc_cmd_end, duration)
+        self._solve(self.t + duration, n)
+        self.t = round(self.t + duration, 12)
+        return self.state()
+
+    def run(
+        self, n_chunks: int, chunk: float, on_chunk: Callable[[int, PlantState], np.ndarray]
+    ) -> PlantState:
+        """Simulate ``n_chunks`` chunks in one solver call; ``on_chunk(k, state_at_t_k)`` returns the
+        encoder-length command for the end of chunk k.  It is called for k = 0 .. n_chunks - 1 from a
+        pre-step hook (no per-chunk solver start-up cost, the fast path for rollouts).  An exception raised
+        by ``on_chunk`` stops the simulation and is re-raised here.  Returns the state at the end.
+        """
+        spc = self._steps(chunk)
+        t0 = self.t
+        self._error: BaseException | None = None
+
+        def pre_step(mbs, t: float) -> bool:
+            j = int(round((t - t0) / self.dt)) - 1  # index of the step that ends at t
+            if j % spc:
+                return True
+            k = j // spc
+            try:
+                self.t = round(t0 + k * chunk, 12)
+                self._chunk_start(on_chunk(k, self.state()), chunk)
+            except BaseException as exc:
+                self._error = exc
+                return False
+            return True
+
+        self.mbs.SetPreStepUserFunction(pre_step)
+        try:
+            self._solve(t0 + n_chunks * chunk, n_chunks * spc)
+        finally:
+            self.mbs.SetPreStepUserFunction(0)
+        if self._error is not None:
+            raise self._error
+        self.t = round(t0 + n_chunks * chunk, 12)
+        return self.state()
+
+    # ---------------------------------------------------------------- sensors
+    def _pose(self) -> np.ndarray:
+        pos = np.asarray(self.mbs.GetNodeOutput(self.n_body, exu.OutputVariableType.Position))
+        R = np.asarray(self.mbs.GetNodeOutput(self.n_body, exu.OutputVariableType.RotationMatrix)).reshape(
+            3, 3
+        )
+        return np.concatenate([pos, euler_xyz_from_matrix(R)])
+
+    def _winch(self) -> np.ndarray:
+        return np.array(
+            [self.mbs.GetNodeOutput(n, exu.OutputVariableType.Coordinates) for n in self.n_winch], dtype=float
+        ).reshape(-1)
+
+    def state(self) -> PlantState:
+        mbs, tm = self.mbs, self.true
+        pose = self._pose()
+        vel = np.asarray(mbs.GetNodeOutput(self.n_body, exu.OutputVariableType.Velocity))
+        u = self._winch()
+        f = np.array([mbs.GetObjectOutput(o, exu.OutputVariableType.ForceLocal) for o in self.o_cable])
+        enc = self.enc_home + u / tm.drum_scale
+        enc = self.enc_home + np.round((enc - self.enc_home) / self.enc_quantum) * self.enc_quantum
+        noise = self.rng.normal(size=self.m) * tm.tension_sigma if tm.tension_sigma > 0 else 0.0
+        meas = f * (1.0 + tm.tension_bias) + noise
+        return PlantState(
+            t=self.t, pose=pose, velocity=vel, encoders=enc, tensions=meas, true_tensions=f, winch=u
+        )
+
+
+class PlantFailure(CdprlError):
+    """The solver failed (diverged / singular); the episode must end with this reason."""
