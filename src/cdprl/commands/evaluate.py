@@ -1,0 +1,36 @@
+"""``cdprl evaluate``: one controller (or a DRL policy) on the validation trajectories -> CSV + series."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from cdprl.commands.common import add_config_argument, read_config
+from cdprl.evaluate import evaluate, write_rows
+from cdprl.io import atomic_path
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_config_argument(p)
+    p.add_argument("--controller", required=True, choices=["open_loop", "open_loop_tension", "drl"])
+    p.add_argument("--policy", help="policy directory (for --controller drl)")
+    p.add_argument("--label", help="row label (default: the controller)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="metrics CSV")
+    p.add_argument("--series", required=True, help="time series (.npz) for the figures")
+
+
+def main(args: argparse.Namespace) -> int:
+    cfg = read_config(args.config)
+    rows, series = evaluate(cfg, args.controller, args.policy, args.label or args.controller, args.seed)
+    write_rows(rows, args.out)
+    Path(args.series).parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(args.series) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez(f, **series)
+    mean = {k: float(np.mean([r[k] for r in rows])) for k in ("rms_mm", "end_mm")}
+    print(json.dumps({"runs": len(rows), **mean}))
+    return 0

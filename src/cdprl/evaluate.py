@@ -1,0 +1,94 @@
+"""Simulation evaluation (paper §3.5, Fig. 8): controllers and learned policies on validation trajectories.
+
+Each run = (trajectory, controller, policy or none, seed) on the plant; metrics in millimetres:
+RMS and end-point error per axis and in norm, max error norm, mean |action| per axis.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cdprl.collect import plant_truth
+from cdprl.control import Controller
+from cdprl.errors import CdprlError
+from cdprl.io import write_text_atomic
+from cdprl.robot import load_robot
+from cdprl.rollout import Episode, Timing, rollout
+from cdprl.trajectory import trajectory_sets
+
+__all__ = ["METRICS", "episode_metrics", "evaluate", "write_rows"]
+
+METRICS = (
+    "rms_x_mm", "rms_y_mm", "rms_z_mm", "rms_mm", "end_x_mm", "end_y_mm", "end_z_mm", "end_mm", "max_mm",
+    "act_x_mm", "act_y_mm", "act_z_mm",
+)
+
+
+def episode_metrics(ep: Episode) -> dict[str, float]:
+    """Tracking-error metrics of one episode [mm] (errors p - p_ref at every action cycle)."""
+    e = 1e3 * (ep.p - ep.p_ref)
+    n = np.linalg.norm(e, axis=1)
+    act = 1e3 * np.abs(ep.actions_m).mean(axis=0) if ep.actions_m.size else np.zeros(3)
+    rms = np.sqrt((e**2).mean(axis=0))
+    vals = [*rms, np.sqrt((n**2).mean()), *np.abs(e[-1]), n[-1], n.max(), *act]
+    return dict(zip(METRICS, (float(v) for v in vals), strict=True))
+
+
+def _timing(cfg: dict[str, Any], kind: str) -> Timing:
+    c = cfg["collect"][kind]
+    return Timing(c["dt_dynamics"], c["dt_action"], c["dt_action"], c["steps"], int(cfg["mdp"]["action_delay_cycles"]))
+
+
+def evaluate(cfg: dict[str, Any], controller: str, policy_dir: str | None, label: str, seed: int,
+             kinds: tuple[str, ...] = ("linear", "circular")) -> tuple[list[dict], dict[str, np.ndarray]]:
+    """Run ``controller`` (+ the policy in ``policy_dir`` for ``drl``) on every validation trajectory.
+
+    Returns metric rows and time series (per trajectory: t, p - p_ref, actions) for the figures.
+    """
+    robot = load_robot(cfg["robot"])
+    truth = plant_truth(cfg, robot)
+    sets = trajectory_sets(cfg, robot)
+    bound = float(cfg["mdp"]["action_bound_m"])
+    policy_fn = None
+    if controller == "drl":
+        if policy_dir is None:
+            raise CdprlError("evaluate: controller 'drl' needs --policy DIR")
+        from cdprl.policy import load_policy
+
+        pol = load_policy(policy_dir)
+        policy_fn = lambda obs, info: pol.act(obs[None].astype(np.float32))[0] * bound  # noqa: E731
+        base = Controller(robot, "open_loop")
+    else:
+        base = Controller(robot, controller)
+    rows, series = [], {}
+    for kind in kinds:
+        names = sorted(n for n, t in sets.items() if t.kind == kind and t.set in cfg["evaluate"]["sets"])
+        for name in names:
+            rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7, len(rows)]))
+            ep = rollout(robot, truth, sets[name], base, policy_fn, _timing(cfg, kind), rng, bound,
+                         float(cfg["mdp"]["reward_action_weight"]))
+            row = {"label": label, "controller": controller, "seed": int(seed), "kind": kind, "trajectory": name,
+                   "terminated": int(ep.terminated), "return": float(ep.rewards.sum())}
+            row.update(episode_metrics(ep))
+            rows.append(row)
+            series[f"{name}/t"] = ep.t
+            series[f"{name}/err_m"] = ep.p - ep.p_ref
+            series[f"{name}/act_m"] = np.vstack([ep.actions_m, np.zeros((1, 3))])
+    return rows, series
+
+
+def write_rows(rows: list[dict], path: str | Path) -> None:
+    """Metric rows as CSV (%.6g), atomically."""
+    if not rows:
+        raise CdprlError(f"{path}: no evaluation rows to write")
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    write_text_atomic(path, buf.getvalue())
