@@ -26,8 +26,10 @@ def robot():
 
 @pytest.fixture(scope="module")
 def caspr10(robot):
-    """CASPR's own body and cable data (notes §1): 10 kg, COM (0, 0, 0.5), 0-200 N."""
-    return dataclasses.replace(robot, mass=10.0, com=np.array([0.0, 0.0, 0.5]), f_min=0.0, f_max=200.0)
+    """CASPR's own body and cable data (notes §1): 10 kg, COM (0, 0, 0.5), I = 1 kg m^2, 0-200 N."""
+    return dataclasses.replace(
+        robot, mass=10.0, com=np.array([0.0, 0.0, 0.5]), inertia=np.eye(3), f_min=0.0, f_max=200.0
+    )
 
 
 def _grid(lo, hi, n, seed):
@@ -186,6 +188,24 @@ def test_dynamic_wrench_vs_momentum_rates(robot):
     qdd = -0.2 * om**2 * np.sin(om * t + np.arange(6))
     w = dynamic_wrench(r, q_of(t), qd, qdd)
     np.testing.assert_allclose(w, -np.concatenate([F_c, M_c]), atol=1e-5)
+
+
+def test_caspr_traj_1_known_counts(caspr10):
+    """notes §5: CASPR traj_1, quintic with component-wise Euler interpolation, 101 steps, [0, 200] N:
+    CF infeasible at 28 steps (min -41.7, max 196.1 N), ICF at 9 steps, all t <= 0.08 s."""
+    q0 = np.array([-2.0, -1.0, 4.0, 0.2, -0.4, 0.1])  # CASPR IPAnema_2_trajectories.xml, traj_1
+    q1 = np.array([2.0, 1.0, 2.0, 0.3, 0.0, -0.2])
+    t = np.linspace(0.0, 1.0, 101)[:, None]  # T = 1 s, dt = 0.01 s, zero boundary velocity/acceleration
+    s = 10 * t**3 - 15 * t**4 + 6 * t**5
+    sd = 30 * t**2 - 60 * t**3 + 30 * t**4
+    sdd = 60 * t - 180 * t**2 + 120 * t**3
+    q, qd, qdd = q0 + (q1 - q0) * s, (q1 - q0) * sd, (q1 - q0) * sdd
+    w = dynamic_wrench(caspr10, q, qd, qdd)
+    f, ok = closed_form(caspr10, q, w, 0.0, 200.0)
+    assert (~ok).sum() == 28
+    assert f.min() == pytest.approx(-41.7, abs=0.05) and f.max() == pytest.approx(196.1, abs=0.05)
+    _, oki = improved_closed_form(caspr10, q, w, 0.0, 200.0)
+    assert (~oki).sum() == 9 and np.all(t[~oki, 0] <= 0.08 + 1e-12)
 
 
 def test_icf_clamps_and_reports(caspr10):
