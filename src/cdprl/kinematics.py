@@ -337,7 +337,6 @@ def forward_kinematics(
     batch = lengths.shape[:-1]
     lf = lengths.reshape(-1, m)
     n = lf.shape[0]
-    l2 = lf**2
     lo, hi = robot.workspace_lower, robot.workspace_upper
     centre = 0.5 * (lo + hi)
     extra = [robot.home, centre]
