@@ -243,11 +243,11 @@ class ElasticPlant:
         ti.newton.relativeTolerance = 1e-6
         ti.newton.absoluteTolerance = 1e-6  # notes/exudyn.md pitfall 1: 1e-10 fails at kN forces
         ti.generalizedAlpha.spectralRadius = 0.8
-        s.solutionSettings.writeSolutionToFile = False
+        s.solution.file.write = False
         s.parallel.numberOfThreads = 1
         s.linearSolver.solverType = exu.LinearSolverType.EXUdense
-        s.displayComputationTime = False
-        s.displayStatistics = False
+        s.show.computationTime = False
+        s.show.statistics = False
         self.sc, self.mbs, self.settings = sc, mbs, s
         self.solver = exu.MainSolverImplicitSecondOrder()
         self.solver.InitializeSolver(mbs, s)

@@ -29,7 +29,7 @@ from cdprl.reality import TrueModel
 from cdprl.robot import Robot
 from cdprl.trajectory import Trajectory, sample
 
-__all__ = ["OBS_DIM", "Episode", "EpisodeTerminated", "Guards", "Timing", "rollout"]
+__all__ = ["OBS_DIM", "Episode", "EpisodeTerminated", "Guards", "Timing", "check_guards", "rollout"]
 
 OBS_DIM = 30
 
@@ -73,6 +73,21 @@ class Episode:
     terminated: bool = False
     reason: str = ""
     meta: dict = field(default_factory=dict)
+
+
+def check_guards(robot: Robot, s: PlantState, guards: Guards) -> None:
+    """Raise :class:`EpisodeTerminated` with the reason if a guard trips (slack, over-tension, workspace)."""
+    if np.min(s.true_tensions) < guards.slack_n:
+        raise EpisodeTerminated(f"slack cable {int(np.argmin(s.true_tensions)) + 1} at t = {s.t:.3f} s")
+    if np.max(s.true_tensions) > guards.over_tension_factor * robot.f_max:
+        raise EpisodeTerminated(
+            f"over-tension on cable {int(np.argmax(s.true_tensions)) + 1} "
+            f"({np.max(s.true_tensions):.0f} N) at t = {s.t:.3f} s"
+        )
+    lo = robot.workspace_lower[:3] - guards.workspace_margin
+    hi = robot.workspace_upper[:3] + guards.workspace_margin
+    if np.any(s.pose[:3] < lo) or np.any(s.pose[:3] > hi):
+        raise EpisodeTerminated(f"left the workspace at t = {s.t:.3f} s")
 
 
 Policy = Callable[[np.ndarray, dict], np.ndarray]  # (obs (30,), ref info) -> act [m] (3,)
@@ -134,8 +149,6 @@ def rollout(
     homing = np.zeros(K + 1, bool)
     pending: deque[np.ndarray] = deque([np.zeros(3)] * timing.delay)
     st = {"cum": np.zeros(3), "exe": np.zeros(3), "enc_prev": None, "k_done": -1}
-    lo = robot.workspace_lower[:3] - guards.workspace_margin
-    hi = robot.workspace_upper[:3] + guards.workspace_margin
 
     def observe(k: int, s: PlantState) -> np.ndarray:
         enc_prev = s.encoders if st["enc_prev"] is None else st["enc_prev"]
@@ -144,15 +157,7 @@ def rollout(
         return np.concatenate([enc_prev, s.encoders, ref.pos[j_done, :3], s.tensions, nxt / action_bound])
 
     def check(s: PlantState) -> None:
-        if np.min(s.true_tensions) < guards.slack_n:
-            raise EpisodeTerminated(f"slack cable {int(np.argmin(s.true_tensions)) + 1} at t = {s.t:.3f} s")
-        if np.max(s.true_tensions) > guards.over_tension_factor * robot.f_max:
-            raise EpisodeTerminated(
-                f"over-tension on cable {int(np.argmax(s.true_tensions)) + 1} "
-                f"({np.max(s.true_tensions):.0f} N) at t = {s.t:.3f} s"
-            )
-        if np.any(s.pose[:3] < lo) or np.any(s.pose[:3] > hi):
-            raise EpisodeTerminated(f"left the workspace at t = {s.t:.3f} s")
+        check_guards(robot, s, guards)
 
     def record_cycle(k: int, s: PlantState) -> None:
         j = at(k * n_sub)
