@@ -171,11 +171,16 @@ def closed_form(
     (never clipped) with feasible False.  A singular A A^T gives NaN forces, infeasible.
     """
     batch, A, w, lo, hi = _prepare(robot, pose, wrench, f_min, f_max)
+    f = _closed_form_core(A, w, lo, hi)
+    return _finish(batch, f, _in_box(f, lo, hi, tol))
+
+
+def _closed_form_core(A: np.ndarray, w: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """f = f_M - A^T y, (A A^T) y = w + A f_M for A (N, 6, m), w (N, 6), limits broadcasting to (N, m)."""
     fM = 0.5 * (lo + hi)
     At = A.swapaxes(-1, -2)
     y = _solve_sym(A @ At, w + (A @ fM[..., None])[..., 0])
-    f = fM - (At @ y[..., None])[..., 0]
-    return _finish(batch, f, _in_box(f, lo, hi, tol))
+    return fM - (At @ y[..., None])[..., 0]
 
 
 def improved_closed_form(
@@ -193,19 +198,22 @@ def improved_closed_form(
     a_k f_k moved into the wrench); if every free force is in its box, done; else clamp the most violated
     free cable at the bound it violates and drop it.  Infeasible when fewer than 6 cables would remain
     (at most m - 5 solves; per-cable limits are indexed per cable).  When infeasible, the forces are the
-    last equilibrium candidate (out of the box).  The flag is re-checked on the final vector (box and
-    |A f + w|), so an out-of-box force is never reported feasible.  Vectorised over the batch by
-    zeroing the columns of clamped cables instead of deleting them.
+    last equilibrium candidate (out of the box).  The flag is the box test on the final vector (and,
+    once a cable was clamped, also |A f + w| <= 1e-9 scale), so an out-of-box force is never reported
+    feasible.  Vectorised over the batch by zeroing the columns of clamped cables instead of deleting
+    them; samples the plain closed form already solves skip the loop.
     """
     batch, A, w, lo, hi = _prepare(robot, pose, wrench, f_min, f_max)
     n, m = A.shape[0], A.shape[-1]
+    f = _closed_form_core(A, w, lo, hi)  # first pass = plain closed form, for every sample at once
+    done = _in_box(f, lo, hi, tol)
+    if done.all():  # the common case in a control loop: nothing to clamp
+        return _finish(batch, f, done)
     lo, hi = np.broadcast_to(lo, (n, m)), np.broadcast_to(hi, (n, m))
     fM = 0.5 * (lo + hi)
     free = np.ones((n, m), dtype=bool)
     fixed = np.zeros((n, m))  # clamped values (0 where free)
-    f = np.full((n, m), np.nan)
-    done = np.zeros(n, dtype=bool)
-    act = np.arange(n)
+    act = np.flatnonzero(~done)  # these repeat the full solve inside the loop, then clamp
     for _ in range(m - 5):
         Fa, Aa = free[act], A[act]
         Af = Aa * Fa[:, None, :]
