@@ -7,10 +7,11 @@ import json
 
 from cdprl.collect import KINDS, collect_shard, finalise
 from cdprl.commands.common import add_config_argument, read_config
+from cdprl.errors import CdprlError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    add_config_argument(p)
+    add_config_argument(p, required=False)
     p.add_argument("--kind", choices=list(KINDS), help="dataset kind (shard mode)")
     p.add_argument("--shard", type=int, default=0)
     p.add_argument("--shards", type=int, default=1)
@@ -27,6 +28,8 @@ def main(args: argparse.Namespace) -> int:
         digest = finalise(args.finalise, args.out, args.transform, args.scale, args.shift)
         print(json.dumps({"out": args.out, "content_hash": digest}))
         return 0
+    if args.config is None or args.kind is None:
+        raise CdprlError("collect: shard mode needs --config and --kind")
     cfg = read_config(args.config)
     summary = collect_shard(cfg, args.kind, args.shard, args.shards, args.out, progress=not args.quiet)
     print(json.dumps(summary))

@@ -9,8 +9,8 @@ from typing import Any
 from cdprl.config import load_config
 
 
-def add_config_argument(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", required=True,
+def add_config_argument(p: argparse.ArgumentParser, required: bool = True) -> None:
+    p.add_argument("--config", required=required,
                    help="config file (YAML) or the resolved config as a JSON string (what the rules pass)")
 
 
