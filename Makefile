@@ -4,6 +4,8 @@ PY ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# the workflow's jobs call `cdprl`: put the venv first on PATH for every target
+export PATH := $(CURDIR)/$(BIN):$(PATH)
 CORES ?= 2
 CONFIG ?= config/config.yaml
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import functools
 import math
 import os
 from pathlib import Path
@@ -29,6 +30,7 @@ __all__ = [
     "check_consistency",
     "load_config",
     "load_schema",
+    "locate_key",
     "read_yaml",
     "schema_path",
     "subset",
@@ -38,7 +40,14 @@ _MAX_MSG = 240
 
 
 class ConfigError(CdprlError, ValueError):
-    """The configuration is malformed: unknown key, wrong type, out of range, inconsistent."""
+    """The configuration is malformed: unknown key, wrong type, out of range, inconsistent.
+
+    ``key`` is the offending key path as a tuple (``("collect", "linear", "repets")``) when known.
+    """
+
+    def __init__(self, message: str, key: tuple[str | int, ...] | None = None) -> None:
+        super().__init__(message)
+        self.key = key
 
 
 def schema_path() -> Path:
@@ -53,7 +62,14 @@ def schema_path() -> Path:
 
 
 def load_schema() -> dict[str, Any]:
-    return read_yaml(schema_path())
+    """The parsed schema (cached per file and modification time; treat it as read-only)."""
+    path = schema_path()
+    return _schema_cached(str(path), path.stat().st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=4)
+def _schema_cached(path: str, mtime_ns: int) -> dict[str, Any]:
+    return read_yaml(path)
 
 
 class _UniqueKeyLoader(yaml.SafeLoader):
@@ -122,6 +138,19 @@ def _short(text: str) -> str:
     return text if len(text) <= _MAX_MSG else text[: _MAX_MSG - 3] + "..."
 
 
+def _error_key(err: jsonschema.ValidationError) -> tuple[str | int, ...]:
+    """Key path of an error, including the unknown/missing key for additionalProperties/required."""
+    parts = tuple(err.absolute_path)
+    if err.validator == "additionalProperties" and isinstance(err.instance, dict):
+        known = set((err.schema.get("properties") or {}).keys())
+        unknown = sorted(str(k) for k in err.instance if k not in known)
+        return parts + tuple(unknown[:1])
+    if err.validator == "required" and isinstance(err.instance, dict):
+        missing = [k for k in err.validator_value if k not in err.instance]
+        return parts + tuple(missing[:1])
+    return parts
+
+
 def _format_error(err: jsonschema.ValidationError) -> str:
     path = _key_path(err.absolute_path)
     if err.validator == "additionalProperties" and isinstance(err.instance, dict):
@@ -179,7 +208,7 @@ def load_config(
         schema = dict(schema, required=[], properties=props)
     errors = sorted(_Validator(schema).iter_errors(cfg), key=_sort_key)
     if errors:
-        raise ConfigError(f"{src}: {_format_error(errors[0])}")
+        raise ConfigError(f"{src}: {_format_error(errors[0])}", key=_error_key(errors[0]))
     check_consistency(cfg, src)
     return cfg
 
@@ -193,7 +222,8 @@ def check_consistency(cfg: dict[str, Any], source: str = "config") -> None:
     """Cross-field rules the schema cannot express; one-line :class:`ConfigError` naming the key."""
 
     def fail(key: str, msg: str) -> None:
-        raise ConfigError(f"{source}: {key}: {msg}")
+        parts = tuple(int(p) if p.isdigit() else p for p in key.replace("[", ".").replace("]", "").split("."))
+        raise ConfigError(f"{source}: {key}: {msg}", key=parts)
 
     col = cfg.get("collect")
     if col is not None:
@@ -257,3 +287,27 @@ def check_consistency(cfg: dict[str, Any], source: str = "config") -> None:
 def subset(cfg: dict[str, Any], keys: list[str] | tuple[str, ...]) -> dict[str, Any]:
     """The top-level sections ``keys`` of ``cfg`` (deep copy), in the given order (what a rule passes on)."""
     return {k: copy.deepcopy(cfg[k]) for k in keys if k in cfg}
+
+
+def locate_key(files: list[str | os.PathLike], key: tuple[str | int, ...] | None) -> str | None:
+    """The last of ``files`` (later files override earlier ones) whose YAML defines ``key``; else None.
+
+    Names the file to blame when a merged config (Snakemake's ``configfile:`` + ``--configfile``) fails.
+    """
+    if not key:
+        return None
+    for f in reversed([str(f) for f in files]):
+        try:
+            node: Any = read_yaml(f)
+        except ConfigError:
+            continue
+        for part in key:
+            if isinstance(node, dict) and part in node:
+                node = node[part]
+            elif isinstance(node, list) and isinstance(part, int) and part < len(node):
+                node = node[part]
+            else:
+                break
+        else:
+            return f
+    return None

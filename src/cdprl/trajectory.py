@@ -17,6 +17,7 @@ line.  All geometry is RELATIVE to the robot's ``home`` pose; every number comes
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 from typing import Any, Literal
 
 import numpy as np
@@ -35,6 +36,7 @@ __all__ = [
     "path_trajectory",
     "quintic",
     "sample",
+    "trajectory_names",
     "trajectory_sets",
 ]
 
@@ -378,3 +380,9 @@ def trajectory_sets(
     if kinds is not None:
         out = {k: v for k, v in out.items() if v.kind in kinds}
     return out
+
+
+def trajectory_names(cfg: dict[str, Any], kinds: tuple[str, ...] | None = None) -> dict[str, tuple[str, str]]:
+    """name -> (kind, set) of every configured trajectory, without a robot (names do not depend on it)."""
+    origin = SimpleNamespace(home=np.zeros(6))
+    return {n: (t.kind, t.set) for n, t in trajectory_sets(cfg, origin, kinds).items()}

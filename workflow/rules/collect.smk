@@ -25,11 +25,6 @@ rule collect_shard:
         "--shards {params.shards} --out {output} > {log} 2>&1"
 
 
-def dataset_shards(wc):
-    kinds = ["linear", "circular"] if wc.dataset == "combined" else [wc.dataset]
-    return [f"{OUT}/sim/shards/{k}_{s}.h5" for k in kinds for s in shards(k)]
-
-
 rule sim_dataset:
     input:
         shards=dataset_shards,
@@ -46,7 +41,3 @@ rule sim_dataset:
         CONDA_ENV
     shell:
         "cdprl collect --finalise {input.shards} --transform unit --out {output} > {log} 2>&1"
-
-
-def collect_targets():
-    return [f"{OUT}/sim/datasets/{d}.h5" for d in ("linear", "circular", "combined")]

@@ -22,8 +22,3 @@ rule eval_baseline:
     shell:
         "cdprl evaluate --config {params.cfg:q} --controller {wildcards.controller} "
         "--out {output.metrics} --series {output.series} > {log} 2>&1"
-
-
-def evaluate_targets():
-    ctrl = [c for c in config["evaluate"]["controllers"] if c != "drl"]
-    return [f"{OUT}/sim/eval/{c}.csv" for c in ctrl]

@@ -1,0 +1,27 @@
+# cdprl: end-to-end reproduction of Chen, Kim, Ko, Kim (DRL-compensated CDPR motion control).
+#   snakemake --cores 2                                  paper scale (config/config.yaml)
+#   snakemake --cores 2 --configfile config/quick.yaml   small scale, minutes
+# Stages live in workflow/rules/*.smk; helpers and config validation in workflow/rules/common.smk.
+from snakemake.utils import min_version
+
+min_version("9.0")
+
+
+configfile: "config/config.yaml"
+
+
+report: "workflow/report/workflow.rst"
+
+
+include: "workflow/rules/common.smk"
+include: "workflow/rules/robot.smk"
+include: "workflow/rules/collect.smk"
+include: "workflow/rules/evaluate.smk"
+
+
+rule all:
+    default_target: True
+    input:
+        all_targets(),
+        collect_targets(),
+        evaluate_targets(),

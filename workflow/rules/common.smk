@@ -1,0 +1,105 @@
+# Shared by every stage: config validation, paths, source files, and the functions that turn the config
+# into file lists. Other .smk files hold rules only.
+import json
+import os
+import shlex
+import sys
+from glob import glob
+from pathlib import Path
+
+from cdprl.config import ConfigError, load_config, locate_key, subset
+from cdprl.trajectory import trajectory_names
+
+
+# ---- validation: the same loader as the CLI (one line naming the key; defaults filled in) -------------
+def _config_files():
+    """Config files in merge order (later override earlier): `configfile:` ones, then each --configfile."""
+    cli = [str(f) for f in workflow.overwrite_configfiles or []]
+    own = [str(f) for f in workflow.configfiles[len(cli) :]]
+    files = cli if workflow.config_settings.replace_workflow_config else own + cli
+    here = os.getcwd()
+    return [
+        os.path.relpath(f) if os.path.abspath(f).startswith(here + os.sep) else f
+        for f in files
+    ]
+
+
+try:
+    _validated = load_config(dict(config), source="config")
+except ConfigError as _exc:
+    _files = _config_files()
+    _src = locate_key(_files, _exc.key) or " + ".join(_files) or "config"
+    sys.exit(f"cdprl: config error: {_src}{str(_exc).removeprefix('config')}")
+config.clear()
+config.update(_validated)
+
+# ---- jobs run the package of the interpreter running snakemake (e.g. .venv/bin/cdprl), venv active or not
+shell.prefix(
+    f'set -euo pipefail; export PATH={shlex.quote(str(Path(sys.executable).parent))}:"$PATH"; '
+)
+CONDA_ENV = "../../envs/cdprl.yaml"  # conda: for users with --sdm conda; ignored otherwise (pip lock)
+
+OUT = config["outdir"].rstrip("/")
+# imports are untracked by snakemake: every rule whose output depends on code lists these as input
+SRC_FILES = sorted(glob("src/cdprl/**/*.py", recursive=True))
+LOCK = "envs/requirements.txt"
+SEEDS = list(config["seeds"])
+
+
+def cfg_json(*keys):
+    """The config sections ``keys`` as compact JSON: passed to a CLI via params (a change reruns the rule)."""
+    return json.dumps(subset(config, keys), sort_keys=True, separators=(",", ":"))
+
+
+def robot_file(name):
+    """config/robots/NAME.yaml, or the path itself when the config gives a YAML path."""
+    return name if name.endswith((".yaml", ".yml")) else f"config/robots/{name}.yaml"
+
+
+def robot_files():
+    return sorted({robot_file(config["robot"]), robot_file(config["lab_robot"])})
+
+
+def shards(kind):
+    """Shard indices of the collect stage for ``kind`` (linear | circular | experiment)."""
+    return list(range(config["collect"][kind]["shards"]))
+
+
+def trajectories(kind=None, set_=None):
+    """Names of the configured trajectories, filtered by kind and set (config order)."""
+    return [
+        n
+        for n, (k, s) in trajectory_names(config).items()
+        if (kind is None or k == kind) and (set_ is None or s == set_)
+    ]
+
+
+def figure_files(name):
+    return [f"{OUT}/figures/{name}.png", f"{OUT}/figures/{name}.pdf"]
+
+
+def robot_targets():
+    return [
+        f"{OUT}/robot/feasibility.json",
+        *figure_files("fig2_robot"),
+        *figure_files("fig7_trajectories"),
+    ]
+
+
+def all_targets():
+    """Every stage's final outputs, the inputs of the default target (add each stage's function here)."""
+    return [*robot_targets()]
+
+
+def dataset_shards(wc):
+    kinds = ["linear", "circular"] if wc.dataset == "combined" else [wc.dataset]
+    return [f"{OUT}/sim/shards/{k}_{s}.h5" for k in kinds for s in shards(k)]
+
+
+def collect_targets():
+    return [f"{OUT}/sim/datasets/{d}.h5" for d in ("linear", "circular", "combined")]
+
+
+def evaluate_targets():
+    ctrl = [c for c in config["evaluate"]["controllers"] if c != "drl"]
+    return [f"{OUT}/sim/eval/{c}.csv" for c in ctrl]
