@@ -12,7 +12,7 @@ from scipy.optimize import fsolve
 from cdprl.config import load_config
 from cdprl.control import Controller
 from cdprl.kinematics import inverse_kinematics, rotation_matrix
-from cdprl.plant import ElasticPlant, PlantState
+from cdprl.plant import ElasticPlant
 from cdprl.reality import GAPS, true_model
 from cdprl.robot import load_robot
 from cdprl.rollout import EpisodeTerminated, Guards, Timing, check_guards, rollout

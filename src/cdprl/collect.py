@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from cdprl.behaviour import ExperimentBehaviour, SimBehaviour
+from cdprl.behaviour import SimBehaviour
 from cdprl.control import Controller
 from cdprl.dataset import merge_datasets, read_dataset, write_dataset
 from cdprl.errors import CdprlError
@@ -48,8 +48,13 @@ def episode_list(cfg: dict[str, Any], robot: Robot, kind: str) -> list[tuple[int
 
 def sim_timing(cfg: dict[str, Any], kind: str) -> Timing:
     c = cfg["collect"][kind]
-    return Timing(dt_dynamics=c["dt_dynamics"], dt_action=c["dt_action"], chunk=c["dt_action"],
-                  steps=c["steps"], delay=int(cfg["mdp"]["action_delay_cycles"]))
+    return Timing(
+        dt_dynamics=c["dt_dynamics"],
+        dt_action=c["dt_action"],
+        chunk=c["dt_action"],
+        steps=c["steps"],
+        delay=int(cfg["mdp"]["action_delay_cycles"]),
+    )
 
 
 def episodes_to_arrays(episodes: list[Episode], action_bound: float) -> tuple[dict, dict]:
@@ -79,11 +84,15 @@ def episodes_to_arrays(episodes: list[Episode], action_bound: float) -> tuple[di
         infos["t"].append(ep.t[1:])
     if not arrays["observations"]:
         raise CdprlError("collect: every episode ended before its first transition")
-    return ({k: np.concatenate(v) for k, v in arrays.items()}, {k: np.concatenate(v) for k, v in infos.items()})
+    return (
+        {k: np.concatenate(v) for k, v in arrays.items()},
+        {k: np.concatenate(v) for k, v in infos.items()},
+    )
 
 
-def collect_shard(cfg: dict[str, Any], kind: str, shard: int, n_shards: int, out: str | Path,
-                  progress: bool = True) -> dict[str, Any]:
+def collect_shard(
+    cfg: dict[str, Any], kind: str, shard: int, n_shards: int, out: str | Path, progress: bool = True
+) -> dict[str, Any]:
     """Collect shard ``shard`` of ``n_shards`` of the ``kind`` dataset into ``out``; returns a summary."""
     robot = load_robot(cfg["robot"])
     truth = plant_truth(cfg, robot)
@@ -99,29 +108,51 @@ def collect_shard(cfg: dict[str, Any], kind: str, shard: int, n_shards: int, out
     for done, (i, name, j) in enumerate(todo, 1):
         rng = np.random.default_rng(np.random.SeedSequence([int(cfg["collect"]["seed"]), KINDS[kind], i, j]))
         behaviour.reset(rng)
-        ep = rollout(robot, truth, sets[name], controller,
-                     lambda obs, info: behaviour(info["acc_ref"], info["dx_ref"], info["homing"]),
-                     timing, rng, bound, float(cfg["mdp"]["reward_action_weight"]))
+        ep = rollout(
+            robot,
+            truth,
+            sets[name],
+            controller,
+            lambda obs, info: behaviour(info["acc_ref"], info["dx_ref"], info["homing"]),
+            timing,
+            rng,
+            bound,
+            float(cfg["mdp"]["reward_action_weight"]),
+        )
         n_term += ep.terminated
         episodes.append(ep)
         if progress:
             el = time.perf_counter() - t0
-            sys.stderr.write(f"\r[collect {kind} shard {shard}/{n_shards}] episode {done}/{len(todo)} "
-                             f"{el:6.1f}s ETA {el / done * (len(todo) - done):6.1f}s")
+            sys.stderr.write(
+                f"\r[collect {kind} shard {shard}/{n_shards}] episode {done}/{len(todo)} "
+                f"{el:6.1f}s ETA {el / done * (len(todo) - done):6.1f}s"
+            )
     if progress:
         sys.stderr.write("\n")
     arrays, infos = episodes_to_arrays(episodes, bound)
     attrs = {
-        "config": {"collect": cfg["collect"], "mdp": cfg["mdp"], "plant": cfg["plant"], "robot": robot.to_dict(),
-                   "kind": kind, "shard": shard, "n_shards": n_shards},
+        "config": {
+            "collect": cfg["collect"],
+            "mdp": cfg["mdp"],
+            "plant": cfg["plant"],
+            "robot": robot.to_dict(),
+            "kind": kind,
+            "shard": shard,
+            "n_shards": n_shards,
+        },
         "seed": int(cfg["collect"]["seed"]),
         "reward_transform": {"scale": 1.0, "shift": 0.0},
         "action_scale_m": bound,
         **_prov_attrs(),
     }
     digest = write_dataset(out, arrays, infos, attrs)
-    return {"episodes": len(todo), "terminated": n_term, "transitions": int(arrays["rewards"].shape[0]),
-            "wall_s": time.perf_counter() - t0, "content_hash": digest}
+    return {
+        "episodes": len(todo),
+        "terminated": n_term,
+        "transitions": int(arrays["rewards"].shape[0]),
+        "wall_s": time.perf_counter() - t0,
+        "content_hash": digest,
+    }
 
 
 def _prov_attrs() -> dict[str, Any]:
@@ -129,8 +160,9 @@ def _prov_attrs() -> dict[str, Any]:
     return {"packages": p["packages"], "git_commit": p["git_commit"]}
 
 
-def finalise(shards: list[str | Path], out: str | Path, transform: str, scale: float = 1.0, shift: float = 0.0
-             ) -> str:
+def finalise(
+    shards: list[str | Path], out: str | Path, transform: str, scale: float = 1.0, shift: float = 0.0
+) -> str:
     """Merge raw-reward shards into ``out`` and apply the reward transform once.
 
     ``unit``: r' = (r - min) / (max - min) over the merged data (simulation, §3.5); ``affine``:

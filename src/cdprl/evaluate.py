@@ -24,8 +24,18 @@ from cdprl.trajectory import trajectory_sets
 __all__ = ["METRICS", "episode_metrics", "evaluate", "write_rows"]
 
 METRICS = (
-    "rms_x_mm", "rms_y_mm", "rms_z_mm", "rms_mm", "end_x_mm", "end_y_mm", "end_z_mm", "end_mm", "max_mm",
-    "act_x_mm", "act_y_mm", "act_z_mm",
+    "rms_x_mm",
+    "rms_y_mm",
+    "rms_z_mm",
+    "rms_mm",
+    "end_x_mm",
+    "end_y_mm",
+    "end_z_mm",
+    "end_mm",
+    "max_mm",
+    "act_x_mm",
+    "act_y_mm",
+    "act_z_mm",
 )
 
 
@@ -41,11 +51,19 @@ def episode_metrics(ep: Episode) -> dict[str, float]:
 
 def _timing(cfg: dict[str, Any], kind: str) -> Timing:
     c = cfg["collect"][kind]
-    return Timing(c["dt_dynamics"], c["dt_action"], c["dt_action"], c["steps"], int(cfg["mdp"]["action_delay_cycles"]))
+    return Timing(
+        c["dt_dynamics"], c["dt_action"], c["dt_action"], c["steps"], int(cfg["mdp"]["action_delay_cycles"])
+    )
 
 
-def evaluate(cfg: dict[str, Any], controller: str, policy_dir: str | None, label: str, seed: int,
-             kinds: tuple[str, ...] = ("linear", "circular")) -> tuple[list[dict], dict[str, np.ndarray]]:
+def evaluate(
+    cfg: dict[str, Any],
+    controller: str,
+    policy_dir: str | None,
+    label: str,
+    seed: int,
+    kinds: tuple[str, ...] = ("linear", "circular"),
+) -> tuple[list[dict], dict[str, np.ndarray]]:
     """Run ``controller`` (+ the policy in ``policy_dir`` for ``drl``) on every validation trajectory.
 
     Returns metric rows and time series (per trajectory: t, p - p_ref, actions) for the figures.
@@ -70,10 +88,26 @@ def evaluate(cfg: dict[str, Any], controller: str, policy_dir: str | None, label
         names = sorted(n for n, t in sets.items() if t.kind == kind and t.set in cfg["evaluate"]["sets"])
         for name in names:
             rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7, len(rows)]))
-            ep = rollout(robot, truth, sets[name], base, policy_fn, _timing(cfg, kind), rng, bound,
-                         float(cfg["mdp"]["reward_action_weight"]))
-            row = {"label": label, "controller": controller, "seed": int(seed), "kind": kind, "trajectory": name,
-                   "terminated": int(ep.terminated), "return": float(ep.rewards.sum())}
+            ep = rollout(
+                robot,
+                truth,
+                sets[name],
+                base,
+                policy_fn,
+                _timing(cfg, kind),
+                rng,
+                bound,
+                float(cfg["mdp"]["reward_action_weight"]),
+            )
+            row = {
+                "label": label,
+                "controller": controller,
+                "seed": int(seed),
+                "kind": kind,
+                "trajectory": name,
+                "terminated": int(ep.terminated),
+                "return": float(ep.rewards.sum()),
+            }
             row.update(episode_metrics(ep))
             rows.append(row)
             series[f"{name}/t"] = ep.t

@@ -254,10 +254,11 @@ class ElasticPlant:
 
     # ---------------------------------------------------------------- stepping
     def _chunk_start(self, enc_cmd_end: np.ndarray, duration: float) -> None:
-        """At a chunk boundary: PI update of the drives, ramp the commands to ``enc_cmd_end`` over the chunk."""
+        """At a chunk boundary: PI update of the drives; ramp the commands to ``enc_cmd_end``."""
         mbs = self.mbs
         if self.t > 0.0:
-            # PI velocity loop of the drive, integral updated once per chunk: dI = K_vel / T_i * int(v_cmd - v)
+            # PI velocity loop of the drive, integral updated once per chunk:
+            # dI = K_vel / T_i * int(v_cmd - v)
             # with v_cmd = K_v (c - u) (+ dc/dt with feed-forward); holds the static load without
             # removing the position loop's following error v / K_v when feed-forward is off.
             u = self._winch()

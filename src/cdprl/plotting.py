@@ -22,10 +22,10 @@ import matplotlib
 
 matplotlib.use("Agg", force=True)
 
-from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
-from cdprl.io import atomic_path  # noqa: E402
+from cdprl.io import atomic_path
 
 __all__ = ["COLORS", "DPI", "FIGSIZE", "STYLE", "apply_style", "new_figure", "savefig"]
 

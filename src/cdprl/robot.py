@@ -92,7 +92,7 @@ def _resolve(name_or_path: str | os.PathLike) -> Path:
 
 
 def load_robot(name_or_path: str | os.PathLike | dict[str, Any]) -> Robot:
-    """Load and validate a robot model by name (``ipanema2_caspr``), by path, or from an already parsed dict."""
+    """Load and validate a robot model by name (``ipanema2_caspr``), by path, or from a parsed dict."""
     if isinstance(name_or_path, dict):
         return _from_dict(copy.deepcopy(name_or_path), "<dict>")
     path = _resolve(name_or_path)

@@ -16,7 +16,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--shard", type=int, default=0)
     p.add_argument("--shards", type=int, default=1)
     p.add_argument("--out", required=True, help="output HDF5 file")
-    p.add_argument("--finalise", nargs="+", metavar="SHARD", help="merge these shards and apply the transform")
+    p.add_argument(
+        "--finalise", nargs="+", metavar="SHARD", help="merge these shards and apply the transform"
+    )
     p.add_argument("--transform", default="unit", choices=["unit", "affine", "none"])
     p.add_argument("--scale", type=float, default=1.0)
     p.add_argument("--shift", type=float, default=0.0)

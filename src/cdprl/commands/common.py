@@ -10,8 +10,11 @@ from cdprl.config import load_config
 
 
 def add_config_argument(p: argparse.ArgumentParser, required: bool = True) -> None:
-    p.add_argument("--config", required=required,
-                   help="config file (YAML) or the resolved config as a JSON string (what the rules pass)")
+    p.add_argument(
+        "--config",
+        required=required,
+        help="config file (YAML) or the resolved config as a JSON string (what the rules pass)",
+    )
 
 
 def read_config(value: str) -> dict[str, Any]:
