@@ -23,5 +23,3 @@ rule all:
     default_target: True
     input:
         all_targets(),
-        collect_targets(),
-        evaluate_targets(),

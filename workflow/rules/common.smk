@@ -86,11 +86,6 @@ def robot_targets():
     ]
 
 
-def all_targets():
-    """Every stage's final outputs, the inputs of the default target (add each stage's function here)."""
-    return [*robot_targets()]
-
-
 def dataset_shards(wc):
     kinds = ["linear", "circular"] if wc.dataset == "combined" else [wc.dataset]
     return [f"{OUT}/sim/shards/{k}_{s}.h5" for k in kinds for s in shards(k)]
@@ -103,3 +98,8 @@ def collect_targets():
 def evaluate_targets():
     ctrl = [c for c in config["evaluate"]["controllers"] if c != "drl"]
     return [f"{OUT}/sim/eval/{c}.csv" for c in ctrl]
+
+
+def all_targets():
+    """Every stage's final outputs, the inputs of the default target (add each stage's function here)."""
+    return [*robot_targets(), *collect_targets(), *evaluate_targets()]
