@@ -226,15 +226,19 @@ def write_nexus_csv(
     first_frame: int = 1,
     *,
     segments: Mapping[str, np.ndarray] | None = None,
+    frames: np.ndarray | None = None,
     line_end: str = "\r\n",
 ) -> None:
     """Write a Nexus CSV: an optional Segments section, then Trajectories.
 
     ``markers``: {"Subject:Marker": (M, 3) positions in metres, NaN rows = occluded};
     ``segments``: {"Subject:Segment": (M, 6) [RX, RY, RZ (deg), TX, TY, TZ (m)]}. Files hold mm, 6 decimals.
+    ``frames`` (M,) gives the frame numbers (default consecutive from ``first_frame``).
     """
     n = next(iter(markers.values())).shape[0] if markers else 0
-    frames = np.arange(first_frame, first_frame + n)
+    frames = np.arange(first_frame, first_frame + n) if frames is None else np.asarray(frames, dtype=np.int64)
+    if frames.shape != (n,):
+        raise ValueError("frames must have one entry per row")
     lines: list[str] = []
     if segments:
         seg = {

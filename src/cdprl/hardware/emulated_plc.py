@@ -1,0 +1,255 @@
+"""An emulated TwinCAT PLC: a :class:`PlantStepper` behind a 2 ms task, served over real ADS (loopback).
+
+The server is pyads' ``AdsTestServer`` with an ``AdvancedHandler`` holding every symbol of
+:class:`PlcSymbols` (an unregistered name would otherwise kill the server's client thread: hardware notes
+§3 pitfall 2). The handler subclass adds what a real TwinCAT runtime does and the stock test server does not:
+
+* sum read/write sub-requests addressed by handle (``ADSIGRP_SYM_VALBYHND``);
+* every ADS request is served atomically with respect to a PLC cycle (one lock shared with the task);
+* an unknown symbol answers ADS error 1808 (symbol not found) instead of killing the connection.
+
+PLC program contract (what the real TwinCAT program must do the same way), each 2 ms cycle:
+
+1. if ``nSeq`` changed: fold the rest of the previous increment into act_cum, latch ``aComp`` as the new
+   increment act_t, set ``nSeqAck := nSeq``;
+2. segment i = 1..20 of the 40 ms action: compensation = act_cum + act_t * i / 20 (eq. 16-17); after the
+   20th segment act_t is folded into act_cum;
+3. step the plant (``PlantStepper.step(t, compensation)``), publish ``aRefLen``, ``aEncLen``,
+   ``aTension``, ``aRefPos``, ``aCompCum``, ``fPlcTime`` and ``nCycle``.
+
+No new ``nSeq`` = no new increment: the PLC holds the compensation it has.
+"""
+
+from __future__ import annotations
+
+import itertools
+import struct
+import threading
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from cdprl.hardware.ads_link import ADSIGRP_SYM_VALBYHND, decode, encode
+from cdprl.hardware.interfaces import Clock, PlantStepper, PlcLog, SystemClock
+from cdprl.hardware.symbols import PlcSymbols, SymbolSpec
+
+ADSERR_DEVICE_SYMBOLNOTFOUND = 1808
+_net_ids = itertools.count(2)
+
+
+def _handler_class() -> type:
+    """Build the handler subclass lazily (pyads is an optional dependency)."""
+    from pyads.testserver import AdvancedHandler
+    from pyads.testserver.handler import AmsResponseData
+
+    class PlcHandler(AdvancedHandler):
+        def __init__(self, lock: threading.Lock) -> None:
+            super().__init__()
+            self.lock = lock
+            self.n_requests = 0
+            self.dropped = False  # True: answer nothing (a pulled cable); the client times out
+
+        def handle_request(self, request: Any) -> Any:
+            with self.lock:
+                if self.dropped:
+                    return None  # the server thread then sends no response
+                self.n_requests += 1
+                try:
+                    return super().handle_request(request)
+                except KeyError:
+                    state = struct.unpack("<H", request.ams_header.state_flags)[0] | 0x0001
+                    err = struct.pack("<I", ADSERR_DEVICE_SYMBOLNOTFOUND)
+                    return AmsResponseData(struct.pack("<H", state), err, err)
+
+        def get_variable_by_indices(self, index_group: int, index_offset: int) -> Any:
+            if index_group == ADSIGRP_SYM_VALBYHND:  # sum sub-request by handle
+                return self.get_variable_by_handle(index_offset)
+            return super().get_variable_by_indices(index_group, index_offset)
+
+    return PlcHandler
+
+
+class EmulatedPlc:
+    """The PLC task (2 ms) and its ADS server on 127.0.0.1 (port 0 = a free port).
+
+    ``realtime=True`` runs the task in a thread paced by ``clock``; ``realtime=False`` runs cycles only
+    when :meth:`run_cycles` is called (deterministic tests). ``observers`` are called each cycle with
+    (t_s, pose (6,)) — e.g. :meth:`MocapRecorder.observe`. Each instance gets its own AMS NetId
+    (127.0.0.k.1.1), since a process can hold one route per NetId.
+    """
+
+    def __init__(
+        self,
+        stepper: PlantStepper,
+        symbols: PlcSymbols | None = None,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        realtime: bool = True,
+        clock: Clock | None = None,
+        segments: int = 20,
+        observers: tuple[Callable[[float, np.ndarray], None], ...] = (),
+        record: bool = True,
+    ) -> None:
+        if host not in ("127.0.0.1", "localhost"):
+            raise ValueError("the emulated PLC serves loopback only")
+        self.stepper, self.symbols = stepper, symbols or PlcSymbols()
+        self.dt_s = float(stepper.dt_s)
+        self.host, self._port, self.realtime = host, port, realtime
+        self.clock = clock or SystemClock()
+        self.segments, self.observers, self.record = segments, observers, record
+        self.net_id = f"127.0.0.{next(_net_ids)}.1.1"
+        self.lock = threading.Lock()
+        self.cycle = 0
+        self.overruns = 0  # cycles started more than one period late
+        self.max_late_s = 0.0
+        self._cum = np.zeros(3)
+        self._inc = np.zeros(3)
+        self._seg = 0
+        self._last_seq = 0
+        self._hist: list[tuple] = []
+        self._server: Any = None
+        self._handler: Any = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._vars: dict[str, Any] = {}
+        self._specs: dict[str, SymbolSpec] = {s.name: s for s in self.symbols.all_specs()}
+
+    # ----------------------------------------------------------------------------------- lifecycle
+
+    @property
+    def port(self) -> int:
+        return self._port
+
+    @property
+    def ip(self) -> str:
+        """Client target ``"127.0.0.1:PORT"`` for :class:`AdsPlcLink`."""
+        return f"{self.host}:{self._port}"
+
+    @property
+    def n_requests(self) -> int:
+        """ADS requests served so far."""
+        return 0 if self._handler is None else int(self._handler.n_requests)
+
+    def start(self) -> EmulatedPlc:
+        """Register every symbol, start the server, run the first cycle, start the task thread."""
+        from pyads.testserver import AdsTestServer, PLCVariable
+
+        self._handler = _handler_class()(self.lock)
+        for spec in self._specs.values():
+            var = PLCVariable(spec.name, bytes(spec.size), spec.ads_type, spec.iec_type)
+            self._handler.add_variable(var)
+            self._vars[spec.name] = var
+        self._server = AdsTestServer(
+            handler=self._handler, ip_address=self.host, port=self._port, logging=False
+        )
+        self._port = int(self._server.server.getsockname()[1])
+        self._server.server.listen(5)  # listen now: the server thread only listens once it runs (a race)
+        self._server.start()
+        self.run_cycles(1)
+        if self.realtime:
+            self._thread = threading.Thread(target=self._task, name="emulated-plc-task", daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop the task thread and the server."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        self.drop_link()
+
+    def drop_link(self) -> None:
+        """Stop answering and close the ADS server (a pulled cable): from this call on no request is served;
+        the PLC task keeps running and holding its compensation."""
+        if self._handler is not None:
+            with self.lock:
+                self._handler.dropped = True
+        srv, self._server = self._server, None
+        if srv is not None:
+            srv.close()
+
+    def __enter__(self) -> EmulatedPlc:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # ----------------------------------------------------------------------------------- the task
+
+    def _task(self) -> None:
+        next_t = self.clock.now()
+        while not self._stop.is_set():
+            next_t += self.dt_s
+            wait = next_t - self.clock.now()
+            if wait > 0:
+                self._stop.wait(wait)
+            else:
+                self.max_late_s = max(self.max_late_s, -wait)
+                if -wait > self.dt_s:
+                    self.overruns += 1
+                    next_t = self.clock.now()  # resync instead of bursting through missed cycles
+            self.run_cycles(1)
+
+    def read_symbol(self, name: str) -> np.ndarray:
+        """Current value of a PLC symbol in SI, read inside the PLC (not over ADS): for inspection."""
+        with self.lock:
+            return self._get(name)
+
+    def _get(self, name: str) -> np.ndarray:
+        return decode(self._specs[name], self._vars[name].value)
+
+    def _set(self, name: str, values: Any) -> None:
+        self._vars[name].write(encode(self._specs[name], values))
+
+    def run_cycles(self, n: int) -> None:
+        """Run ``n`` PLC cycles now (each under the ADS lock)."""
+        s = self.symbols
+        for _ in range(n):
+            with self.lock:
+                seq = int(self._get(s.seq)[0])
+                if seq != self._last_seq:
+                    self._cum = self._cum + self._inc  # the unfinished increment completes at once
+                    self._inc, self._seg, self._last_seq = self._get(s.comp), 0, seq
+                    self._set(s.seq_ack, seq)
+                self._seg = min(self._seg + 1, self.segments)
+                comp = self._cum + self._inc * (self._seg / self.segments)
+                if self._seg == self.segments:
+                    self._cum, self._inc, self._seg = comp, np.zeros(3), 0
+                self.cycle += 1
+                t = self.cycle * self.dt_s
+                out = self.stepper.step(t, comp)
+                self._set(s.ref_len, out.ref_len_m)
+                self._set(s.enc_len, out.enc_len_m)
+                self._set(s.tension, out.tension_n)
+                self._set(s.ref_pos, out.ref_pos_m)
+                self._set(s.comp_cum, comp)
+                self._set(s.plc_time, t)
+                self._set(s.cycle, self.cycle % 2**32)
+            pose = np.asarray(out.pose, dtype=float)
+            for obs in self.observers:
+                obs(t, pose)
+            if self.record:
+                self._hist.append(
+                    (t, self.cycle, out.ref_len_m, out.enc_len_m, out.tension_n, out.ref_pos_m, pose)
+                )
+
+    # ----------------------------------------------------------------------------------- history
+
+    def history(self) -> tuple[PlcLog, np.ndarray]:
+        """Everything the task published so far as a :class:`PlcLog`, plus the true poses (N, 6)."""
+        h = list(self._hist)
+        if not h:
+            raise RuntimeError("nothing recorded (record=False or not started)")
+        cols = list(zip(*h, strict=True))
+        log = PlcLog(
+            t_s=np.array(cols[0]),
+            cycle=np.array(cols[1], dtype=np.int64),
+            ref_len_m=np.array(cols[2]),
+            enc_len_m=np.array(cols[3]),
+            tension_n=np.array(cols[4]),
+            ref_pos_m=np.array(cols[5]),
+        )
+        return log, np.array(cols[6])

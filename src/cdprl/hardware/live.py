@@ -1,0 +1,228 @@
+"""The live 40 ms action loop: read state -> policy(obs) -> safety -> write, with its timeline logged.
+
+Per action cycle k (scheduled at t0 + k * period on the injected clock):
+
+1. one :meth:`PlcLink.read_state` (t_r = its duration);
+2. the policy runs in a worker thread; if its result is not there by ``deadline_s`` after the cycle start,
+   the cycle holds (zero increment) and counts it; a late result is discarded, and while the worker is
+   still busy later cycles hold too;
+3. :class:`SafetyGuard` clips the action (0.3 mm per axis, cumulative bound);
+4. one :meth:`PlcLink.write_compensation` with a new sequence number.
+
+A link failure (ADS error or timeout) in 2. or 4. ends the run in a safe stop: the guard stops, one
+best-effort zero increment is sent, and no command is retried (increment and sequence number travel in
+one sum write, so the PLC has either latched the whole command or nothing of it).
+
+Timeline (paper §3.3, Fig. 6, eq. 11), per cycle: t_o = PLC cycle (1..20) within the action cycle at which
+the observation was taken, t_r = read time, t_c = read + policy + write, and
+t_d1 = 40 - (2 (t_o - 1) + t_r), t_d2 = 40 - (2 (t_o - 1) + t_c)  [ms].
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from concurrent.futures import Future
+from concurrent.futures import TimeoutError as FutureTimeout
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from cdprl.hardware.ads_link import PlcLinkError
+from cdprl.hardware.interfaces import Clock, PlcLink, PlcSample, SystemClock
+from cdprl.hardware.safety import SafetyGuard
+
+Policy = Callable[[np.ndarray], np.ndarray]
+ObservationFn = Callable[[PlcSample, "PlcSample | None", np.ndarray], np.ndarray]
+
+
+def default_observation(sample: PlcSample, prev: PlcSample | None, last_action_m: np.ndarray) -> np.ndarray:
+    """MDP state (30,) of paper §3.4 in SI: previous encoders (8), current encoders (8), desired position
+    (3; here the PLC's current reference position), tensions (8), action to be performed (3)."""
+    prev_enc = sample.enc_len_m if prev is None else prev.enc_len_m
+    desired = sample.ref_pos_m if sample.ref_pos_m is not None else np.zeros(3)
+    return np.concatenate([prev_enc, sample.enc_len_m, desired, sample.tension_n, last_action_m])
+
+
+@dataclass
+class CycleRecord:
+    """What happened in one action cycle (host times in s from the loop start, durations in s)."""
+
+    k: int
+    seq: int
+    t_start_s: float
+    late_s: float
+    plc_cycle: int
+    plc_t_s: float
+    t_o: int
+    t_r_s: float
+    t_policy_s: float
+    t_write_s: float
+    t_c_s: float
+    t_d1_ms: float
+    t_d2_ms: float
+    action_raw_m: list[float]
+    action_m: list[float]
+    held: bool
+    flags: str
+
+
+@dataclass
+class LiveLog:
+    """Result of :meth:`LiveLoop.run`."""
+
+    records: list[CycleRecord] = field(default_factory=list)
+    stopped: bool = False
+    stop_reason: str = ""
+
+    def column(self, name: str) -> np.ndarray:
+        return np.array([getattr(r, name) for r in self.records])
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "stopped": self.stopped,
+            "stop_reason": self.stop_reason,
+            "records": [asdict(r) for r in self.records],
+        }
+
+
+class _Worker:
+    """One daemon thread running policy calls; a stuck policy never blocks the loop or interpreter exit."""
+
+    def __init__(self, fn: Policy) -> None:
+        self.fn = fn
+        self._job: tuple[np.ndarray, Future] | None = None
+        self._cv = threading.Condition()
+        self.busy = False
+        threading.Thread(target=self._run, name="policy-worker", daemon=True).start()
+
+    def submit(self, obs: np.ndarray) -> Future:
+        fut: Future = Future()
+        with self._cv:
+            self._job, self.busy = (obs, fut), True
+            self._cv.notify()
+        return fut
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while self._job is None:
+                    self._cv.wait()
+                obs, fut = self._job
+                self._job = None
+            try:
+                fut.set_result(self.fn(obs))
+            except BaseException as exc:
+                fut.set_exception(exc)
+            finally:
+                with self._cv:
+                    self.busy = self._job is not None
+
+
+class LiveLoop:
+    """N action cycles against a :class:`PlcLink` (see the module docstring)."""
+
+    def __init__(
+        self,
+        link: PlcLink,
+        policy: Policy,
+        guard: SafetyGuard | None = None,
+        *,
+        clock: Clock | None = None,
+        period_s: float = 0.040,
+        deadline_s: float = 0.030,
+        plc_dt_s: float = 0.002,
+        observation: ObservationFn = default_observation,
+    ) -> None:
+        if not 0 < deadline_s < period_s:
+            raise ValueError("need 0 < deadline_s < period_s")
+        self.link, self.policy = link, policy
+        self.guard = guard or SafetyGuard()
+        self.clock = clock or SystemClock()
+        self.period_s, self.deadline_s, self.plc_dt_s = period_s, deadline_s, plc_dt_s
+        self.observation = observation
+        self.seq = 0
+
+    def _safe_stop(self, log: LiveLog, reason: str) -> None:
+        self.guard.stop(reason)
+        log.stopped, log.stop_reason = True, reason
+        try:  # best effort: tell the PLC "no further increment"; never retry the failed command
+            self.seq = (self.seq + 1) % 2**32
+            self.link.write_compensation(np.zeros(3), self.seq)
+        except (PlcLinkError, OSError):
+            pass
+
+    def run(self, n_cycles: int) -> LiveLog:
+        """Run ``n_cycles`` action cycles (stops early on a link failure or a policy exception)."""
+        log, clk, worker = LiveLog(), self.clock, _Worker(self.policy)
+        per_action = round(self.period_s / self.plc_dt_s)
+        t0 = clk.now()
+        prev: PlcSample | None = None
+        last_action, cycle0 = np.zeros(3), None
+        for k in range(n_cycles):
+            t_sched = t0 + k * self.period_s
+            clk.sleep(t_sched - clk.now())
+            t_a = clk.now()
+            try:
+                sample = self.link.read_state()
+            except PlcLinkError as exc:
+                self._safe_stop(log, f"cycle {k}: {exc}")
+                break
+            t_b = clk.now()
+            if cycle0 is None:  # continue the PLC's sequence: a reused number would not be latched
+                cycle0, self.seq = sample.cycle, int(sample.seq_ack or 0)
+            obs = self.observation(sample, prev, last_action)
+            raw, held, reason = np.full(3, np.nan), False, ""
+            if worker.busy:
+                held, reason = True, "policy busy"
+            else:
+                fut = worker.submit(obs)
+                try:
+                    raw = np.asarray(
+                        fut.result(timeout=max(0.0, t_sched + self.deadline_s - clk.now())), float
+                    )
+                except FutureTimeout:
+                    held, reason = True, "deadline"
+                except Exception as exc:
+                    self._safe_stop(log, f"cycle {k}: policy failed: {type(exc).__name__}: {exc}")
+                    break
+            t_c = clk.now()
+            if held:
+                inc, flags = self.guard.hold(reason), (reason,)
+            else:
+                inc, flags = self.guard.filter(raw)
+                held = "invalid" in flags
+            self.seq = (self.seq + 1) % 2**32
+            try:
+                self.link.write_compensation(inc, self.seq)
+            except PlcLinkError as exc:  # the PLC latched all of this command or none of it
+                self._safe_stop(log, f"cycle {k}: {exc}")
+                break
+            self.guard.commit(inc)
+            t_d = clk.now()
+            t_o = (sample.cycle - cycle0) % per_action + 1
+            t_r_ms, t_c_ms = (t_b - t_a) * 1e3, (t_d - t_a) * 1e3
+            p_ms = self.period_s * 1e3
+            log.records.append(
+                CycleRecord(
+                    k=k,
+                    seq=self.seq,
+                    t_start_s=t_a - t0,
+                    late_s=t_a - t_sched,
+                    plc_cycle=sample.cycle,
+                    plc_t_s=sample.t_s,
+                    t_o=t_o,
+                    t_r_s=t_b - t_a,
+                    t_policy_s=t_c - t_b,
+                    t_write_s=t_d - t_c,
+                    t_c_s=t_d - t_a,
+                    t_d1_ms=p_ms - (2 * (t_o - 1) + t_r_ms),
+                    t_d2_ms=p_ms - (2 * (t_o - 1) + t_c_ms),
+                    action_raw_m=[float(v) for v in raw],
+                    action_m=[float(v) for v in inc],
+                    held=held,
+                    flags=",".join(flags),
+                )
+            )
+            prev, last_action = sample, inc
+        return log
