@@ -100,6 +100,7 @@ def test_no_motion_and_mismatch_fail_with_a_reason():
     tp, pp, tm, pm = logs(-0.1)
     r = match_timelines(tp, np.zeros_like(pp), tm, pm)
     assert not r.ok and "no motion" in r.reason
+    assert json.loads(json.dumps(r.to_dict(), allow_nan=False))["offset_s"] is None
     r = match_timelines(tp, pp, tm, pm[::-1].copy())
     assert not r.ok and ("exceeds" in r.reason or "edge" in r.reason)
 

@@ -256,3 +256,26 @@ def test_replay_mocap_source():
     assert src.latest().frame == 1
     clock.t += 0.105
     assert src.latest().frame == 11
+
+
+class StallingLink(ReplayPlcLink):
+    """A replay link whose third read stalls for 100 ms of (fake) time."""
+
+    def read_state(self):
+        s = super().read_state()
+        if len(self.writes) == 2:
+            self.clock.t += 0.1
+        return s
+
+
+def test_live_loop_reanchors_after_a_stall_instead_of_bursting():
+    clock = FakeClock(0.0)
+    link = StallingLink(_plc_log(500), clock)
+    with link:
+        loop = LiveLoop(link, lambda obs: np.zeros(3), clock=clock)
+        log = loop.run(6)
+    assert loop.overruns == 1 and not log.stopped
+    late = log.column("late_s")
+    assert late[3] == pytest.approx(0.02) and late[4] == pytest.approx(0.0, abs=1e-9)
+    starts = log.column("t_start_s")  # cycle 3 starts after the stall, then the 40 ms grid resumes
+    assert starts[3] == pytest.approx(0.18) and np.diff(starts[3:]) == pytest.approx([0.02, 0.04])

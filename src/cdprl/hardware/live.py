@@ -2,7 +2,8 @@
 
 Per action cycle k (scheduled at t0 + k * period on the injected clock):
 
-1. one :meth:`PlcLink.read_state` (t_r = its duration);
+1. one :meth:`PlcLink.read_state` (t_r = its duration); a cycle that starts more than a period late
+   re-anchors the schedule (counted in ``overruns``) rather than sending a burst of commands;
 2. the policy runs in a worker thread; if its result is not there by ``deadline_s`` after the cycle start,
    the cycle holds (zero increment) and counts it; a late result is discarded, and while the worker is
    still busy later cycles hold too;
@@ -142,6 +143,7 @@ class LiveLoop:
         self.period_s, self.deadline_s, self.plc_dt_s = period_s, deadline_s, plc_dt_s
         self.observation = observation
         self.seq = 0
+        self.overruns = 0  # cycles started more than a period late (their slots are skipped, not burst)
 
     def _safe_stop(self, log: LiveLog, reason: str) -> None:
         self.guard.stop(reason)
@@ -156,13 +158,17 @@ class LiveLoop:
         """Run ``n_cycles`` action cycles (stops early on a link failure or a policy exception)."""
         log, clk, worker = LiveLog(), self.clock, _Worker(self.policy)
         per_action = round(self.period_s / self.plc_dt_s)
-        t0 = clk.now()
+        t0 = t_origin = clk.now()
         prev: PlcSample | None = None
         last_action, cycle0 = np.zeros(3), None
         for k in range(n_cycles):
             t_sched = t0 + k * self.period_s
             clk.sleep(t_sched - clk.now())
             t_a = clk.now()
+            if t_a - t_sched > self.period_s:  # far behind: re-anchor instead of bursting commands
+                self.overruns += 1
+                t0 += (t_a - t_sched) // self.period_s * self.period_s
+                t_sched = t0 + k * self.period_s
             try:
                 sample = self.link.read_state()
             except PlcLinkError as exc:
@@ -207,7 +213,7 @@ class LiveLoop:
                 CycleRecord(
                     k=k,
                     seq=self.seq,
-                    t_start_s=t_a - t0,
+                    t_start_s=t_a - t_origin,
                     late_s=t_a - t_sched,
                     plc_cycle=sample.cycle,
                     plc_t_s=sample.t_s,

@@ -72,17 +72,21 @@ class MatchResult:
         return t + self.offset_s + b * (t - self.c1_s)
 
     def to_dict(self) -> dict[str, object]:
-        """JSON-ready summary (times in s and ms, costs in mm)."""
+        """JSON-ready summary (times in s and ms, costs in mm; NaN/inf -> None)."""
+
+        def num(x: float | None) -> float | None:
+            return None if x is None or not np.isfinite(x) else float(x)
+
         out: dict[str, object] = {
             "ok": self.ok,
             "reason": self.reason,
-            "offset_s": self.offset_s,
-            "offset_ms": self.offset_s * 1e3,
-            "cost_mm": self.cost_mm,
-            "c1_s": self.c1_s,
+            "offset_s": num(self.offset_s),
+            "offset_ms": num(self.offset_s * 1e3),
+            "cost_mm": num(self.cost_mm),
+            "c1_s": num(self.c1_s),
             "at_edge": self.at_edge,
-            "valid_fraction": self.valid_fraction,
-            "drift_ppm": self.drift_ppm,
+            "valid_fraction": num(self.valid_fraction),
+            "drift_ppm": num(self.drift_ppm),
             "drift_windows": self.drift_windows,
         }
         if self.translation_m is not None:
