@@ -305,3 +305,16 @@ def test_c3d_malformed(tmp_path):
     p.write_bytes(b"this is not a c3d file" * 10)
     with pytest.raises(CdprlError, match=r"junk\.c3d: not a readable C3D file"):
         read_c3d(p)
+
+
+def test_scope_full_timestamp_time_column(tmp_path):
+    """'Full Timestamp' export option: the time cells are FILETIME ticks instead of ms from the start."""
+    data = [
+        ["132959733843760000", "5099,4933", "132959733843760000", "1", "132959733843760000", "7"],
+        ["132959733843780000", "5099,5011", "132959733843780000", "2", "132959733843800000", "8"],
+    ]
+    p = tmp_path / "full.csv"
+    p.write_text(scope_text(data=data), encoding="utf-8", newline="")
+    log = read_tc3_scope_csv(p)
+    np.testing.assert_allclose(log.channels["GVL_CDPR.aRefLen[1]"].t_ms, [0.0, 2.0], atol=2e-3)
+    np.testing.assert_allclose(log.channels["GVL_CDPR.nCycle"].t_ms, [0.0, 4.0], atol=2e-3)

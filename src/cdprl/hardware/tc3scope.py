@@ -20,7 +20,8 @@ Layout (Beckhoff TE13xx Scope View manual, "Export to CSV"; real exports e.g. py
 
 ``<S>`` is a tab (default), ";" or ","; the decimal mark is "." or "," (German Windows); lines end in CRLF.
 The "Timelines: for each sample time" option shares one time column among several value columns; the
-reader accepts it (a key column followed by several value columns).
+reader accepts it (a key column followed by several value columns). With "Full Timestamp" the time cells
+hold FILETIME ticks; the reader detects them (> 1e16) and converts to ms from the export start.
 
 Channels are keyed by **SymbolName** (the PLC symbol, e.g. ``GVL_CDPR.aRefLen[3]``), not by the editable
 display name; a SymbolName occurring again gets the suffix ``#2``, ``#3`` ... Values are returned as
@@ -43,6 +44,7 @@ from cdprl.io import atomic_path
 
 _FILETIME_EPOCH = datetime(1601, 1, 1, tzinfo=UTC)
 _FILETIME_MAX = 2650467743999999990  # 9999-12-31 23:59:59.999999 UTC
+_FULL_TIMESTAMP_MIN = 1e16  # a time cell this large is a FILETIME (year > 1632), never ms from the start
 HEADER_KEYS = (
     "Name",
     "SymbolComment",
@@ -285,6 +287,8 @@ def read_tc3_scope_csv(path: str | os.PathLike) -> ScopeLog:
     for tcol, vcols in groups:
         col_t = _column(data, tcol)
         t_ms = _floats(col_t, decimal, path, d0 + 1, f"time column {tcol + 1}")
+        if t_ms.size and t_ms[0] > _FULL_TIMESTAMP_MIN:  # "Full Timestamp": FILETIME ticks, not ms
+            t_ms = (t_ms - start_ft) / 10_000.0
         if t_ms.size > 1 and not np.all(np.diff(t_ms) > 0):
             k = int(np.argmin(np.diff(t_ms) > 0)) + 1
             raise CdprlError(f"{path}:{d0 + k + 1}: time column {tcol + 1} is not increasing")
