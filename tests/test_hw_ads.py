@@ -100,7 +100,7 @@ def test_open_fails_fast_with_a_clear_error(plc):
         free = s.getsockname()[1]
     t = time.perf_counter()
     with pytest.raises(PlcLinkError, match="cannot open"):
-        AdsPlcLink("127.0.0.250.1.1", f"127.0.0.1:{free}", timeout_ms=30).open()
+        AdsPlcLink("127.0.250.250.1.1", f"127.0.0.1:{free}", timeout_ms=30).open()
     assert time.perf_counter() - t < 2.0
     bad = PlcSymbols(ref_len="GVL_CDPR.aMissing")
     with pytest.raises(PlcLinkError, match=r"cannot get a handle for 'GVL_CDPR\.aMissing'.*symbol not found"):

@@ -35,7 +35,7 @@ from cdprl.hardware.interfaces import Clock, PlantStepper, PlcLog, SystemClock
 from cdprl.hardware.symbols import PlcSymbols, SymbolSpec
 
 ADSERR_DEVICE_SYMBOLNOTFOUND = 1808
-_net_ids = itertools.count(2)
+_net_ids = itertools.count(0)
 
 
 def _handler_class() -> type:
@@ -76,7 +76,7 @@ class EmulatedPlc:
     ``realtime=True`` runs the task in a thread paced by ``clock``; ``realtime=False`` runs cycles only
     when :meth:`run_cycles` is called (deterministic tests). ``observers`` are called each cycle with
     (t_s, pose (6,)) — e.g. :meth:`MocapRecorder.observe`. Each instance gets its own AMS NetId
-    (127.0.0.k.1.1), since a process can hold one route per NetId.
+    (127.0.a.b.1.1), since a process can hold one route per NetId.
     """
 
     def __init__(
@@ -99,7 +99,8 @@ class EmulatedPlc:
         self.host, self._port, self.realtime = host, port, realtime
         self.clock = clock or SystemClock()
         self.segments, self.observers, self.record = segments, observers, record
-        self.net_id = f"127.0.0.{next(_net_ids)}.1.1"
+        k = next(_net_ids)
+        self.net_id = f"127.0.{k // 250}.{k % 250 + 2}.1.1"
         self.lock = threading.Lock()
         self.cycle = 0
         self.overruns = 0  # cycles started more than one period late
