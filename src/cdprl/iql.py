@@ -1,0 +1,404 @@
+"""Implicit Q-Learning (Kostrikov, Nair, Levine 2021) for the CDPR compensation policy, in one readable file.
+
+Losses (IQL paper eq. 5, 6, 7; u = Q̄(s, a) − V(s), Q̄ = min of the two target critics):
+
+    L_V(ψ) = E[ L2_τ(Q̄(s, a) − V_ψ(s)) ],        L2_τ(u) = |τ − 1(u < 0)| · u²         (expectile_loss)
+    L_Q(θ) = Σ_i E[ (r + γ (1 − d) V_ψ(s') − Q_θi(s, a))² ]   (time-outs bootstrap: d = terminal only)
+    L_π(φ) = −E[ w(A) · log π_φ(a | s) ],  A = Q̄ − V,  w = min(exp(β·A), 100)  (advantage_weights)
+
+``beta_convention``: "inverse_temperature" weights exp(β·A) (IQL paper / JAX code, default);
+"temperature" weights exp(A / β) (rlkit, most likely the CDPR paper's code; notes/iql.md §1).
+``update_order``: "jax" — V step, then actor with the new V, then Q with the new V, then Polyak
+(ikostrikov/implicit_q_learning ``_update_jit``); "rlkit" — every loss from the pre-update parameters.
+The paper's table (Chen et al., Table 1 and §4.1) is in :data:`PRESETS`.
+
+Rewards in a batch are the training rewards (see :func:`resolve_reward_transform`); observations in a batch
+are already normalised with ``(obs − obs_mean) / obs_std`` (the training loop normalises the dataset once).
+No method here reads or writes files and :meth:`IQL.update` never synchronises with the host.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import dataclasses
+import itertools
+import math
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import torch
+from torch import Tensor, nn
+
+from cdprl.errors import CdprlError
+
+BETA_CONVENTIONS = ("inverse_temperature", "temperature")
+UPDATE_ORDERS = ("jax", "rlkit")
+
+
+@dataclass
+class IQLConfig:
+    """Every IQL hyperparameter with its default (defaults = the paper's Table 1 experiment values)."""
+
+    # networks: 2 x 256 ReLU MLPs for the policy, the two Q (+ targets) and V (Table 1)
+    hidden: tuple[int, ...] = (256, 256)
+    log_std_min: float = -5.0  # state-independent log-std of the Gaussian policy, clamped to [min, max]
+    log_std_max: float = 2.0
+    # IQL
+    discount: float = 0.99  # γ
+    expectile: float = 0.85  # τ ("quantile" in Table 1)
+    beta: float = 5.0  # β
+    beta_convention: str = "inverse_temperature"  # or "temperature" (rlkit): weight exp(A / β)
+    exp_adv_clip: float = 100.0  # w = exp(min(x, log 100))
+    update_order: str = "jax"  # or "rlkit"
+    policy_update_period: int = 1  # policy parameters change on steps n ≡ 0 (mod period)
+    target_tau: float = 0.005  # Polyak rate α: target ← (1 − α) target + α Q (paper silent; JAX/CORL value)
+    # optimisation (Adam); value_lr is used for both Q networks and V, as in rlkit's qf_lr
+    policy_lr: float = 3e-5
+    value_lr: float = 1e-5
+    batch_size: int = 512
+    epochs: int = 300
+    steps_per_epoch: int = 600
+    # data
+    normalize_observations: bool = True  # mean/std of the dataset observations, std + eps
+    obs_norm_eps: float = 1e-3
+    reward_scale: float = 1.0  # applied at training time on top of the stored rewards: r' = scale r + shift
+    reward_shift: float = 0.0
+    # Total transform the networks must see, relative to the raw eq. (10) reward; None = no target. The
+    # training part is derived from the dataset's recorded data-stage transform, so it is never applied twice.
+    reward_transform: tuple[float, float] | None = None
+    # runtime
+    bf16: bool = False  # bfloat16 autocast of the network forward/backward passes (CPU AMX)
+    seed: int = 0
+    threads: int = 1  # torch.set_num_threads during training
+    eval_batch_size: int = 2048  # fixed batch of dataset (s, a) for the logged mean Q1, Q2, V (Fig. 9)
+    preset: str = "custom"
+
+    def validate(self) -> None:
+        """Raise CdprlError naming the first bad field."""
+
+        def bad(name: str, why: str) -> CdprlError:
+            return CdprlError(f"IQLConfig.{name} = {getattr(self, name)!r}: {why}")
+
+        if self.beta_convention not in BETA_CONVENTIONS:
+            raise bad("beta_convention", f"must be one of {BETA_CONVENTIONS}")
+        if self.update_order not in UPDATE_ORDERS:
+            raise bad("update_order", f"must be one of {UPDATE_ORDERS}")
+        for name in ("policy_update_period", "batch_size", "epochs", "steps_per_epoch", "threads"):
+            if int(getattr(self, name)) < 1:
+                raise bad(name, "must be >= 1")
+        if not 0 < self.expectile < 1:
+            raise bad("expectile", "must be in (0, 1)")
+        if not 0 <= self.target_tau <= 1:
+            raise bad("target_tau", "must be in [0, 1]")
+        if not 0 <= self.discount <= 1:
+            raise bad("discount", "must be in [0, 1]")
+        for name in ("beta", "exp_adv_clip", "policy_lr", "value_lr", "obs_norm_eps"):
+            if not getattr(self, name) > 0:
+                raise bad(name, "must be > 0")
+        if not self.hidden or min(self.hidden) < 1:
+            raise bad("hidden", "must be a non-empty tuple of positive widths")
+        if self.reward_transform is not None and len(self.reward_transform) != 2:
+            raise bad("reward_transform", "must be (scale, shift) or None")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+# Chen et al.: simulation (§4.1 text) and experiment (Table 1). Both: 2x256 ReLU, batch 512, 300 x 600 steps,
+# γ 0.99, β 5.0, τ 0.85. The policy-update delay of 3 is stated for the simulation only. The experiment
+# reward transform 0.04x + 2.8 is normally applied by the data stage and recorded in the dataset; training
+# then applies the identity (resolve_reward_transform). The simulation data stage maps rewards to [0, 1].
+PRESETS: dict[str, dict[str, Any]] = {
+    "sim": dict(policy_lr=1e-5, value_lr=2e-5, policy_update_period=3, reward_transform=None),
+    "experiment": dict(policy_lr=3e-5, value_lr=1e-5, policy_update_period=1, reward_transform=(0.04, 2.8)),
+}
+
+
+def preset(name: str, **overrides: Any) -> IQLConfig:
+    """IQLConfig of a named preset ("sim" or "experiment") with field overrides."""
+    if name not in PRESETS:
+        raise CdprlError(f"unknown IQL preset '{name}' (choose from {sorted(PRESETS)})")
+    fields = {f.name for f in dataclasses.fields(IQLConfig)}
+    for k in overrides:
+        if k not in fields:
+            raise CdprlError(f"unknown IQLConfig field '{k}'")
+    cfg = IQLConfig(**{**PRESETS[name], "preset": name, **overrides})
+    cfg.validate()
+    return cfg
+
+
+def resolve_reward_transform(config: IQLConfig, data_stage: tuple[float, float]) -> tuple[float, float]:
+    """(scale, shift) training applies to the stored rewards, given the data stage's recorded transform.
+
+    With ``config.reward_transform = (s, b)`` (wanted r_train = s r_raw + b) and the data stage's
+    r_stored = s_d r_raw + b_d: r_train = (s / s_d) r_stored + (b − s b_d / s_d); identity if already applied.
+    Without it, training applies (reward_scale, reward_shift), refused if the data stage already transformed.
+    """
+    s_d, b_d = (float(x) for x in data_stage)
+    identity_data = (s_d, b_d) == (1.0, 0.0)
+    identity_train = (config.reward_scale, config.reward_shift) == (1.0, 0.0)
+    if config.reward_transform is not None:
+        if not identity_train:
+            raise CdprlError(
+                "IQLConfig: set either reward_transform (total) or reward_scale/reward_shift, not both"
+            )
+        s, b = (float(x) for x in config.reward_transform)
+        return s / s_d, b - s * b_d / s_d
+    if not identity_data and not identity_train:
+        raise CdprlError(
+            f"dataset rewards were already transformed by the data stage (scale {s_d}, shift {b_d}); "
+            f"reward_scale/reward_shift ({config.reward_scale}, {config.reward_shift}) would transform them "
+            "twice: set reward_transform=SCALE,SHIFT (the wanted total) instead"
+        )
+    return float(config.reward_scale), float(config.reward_shift)
+
+
+# ------------------------------------------------------------------------------------- pure helpers
+
+
+def expectile_loss(u: Tensor, tau: float) -> Tensor:
+    """Mean asymmetric squared loss L2_τ(u) = |τ − 1(u < 0)| u² (IQL eq. 5); minimiser = τ-expectile."""
+    weight = torch.where(u < 0, 1.0 - tau, tau)
+    return (weight * u.square()).mean()
+
+
+def advantage_weights(adv: Tensor, beta: float, convention: str, clip: float) -> Tensor:
+    """AWR weights w = exp(min(x, log clip)), x = β·A (inverse_temperature) or A/β (temperature); ≤ clip."""
+    x = adv * beta if convention == "inverse_temperature" else adv / beta
+    return torch.exp(torch.clamp(x, max=math.log(clip)))
+
+
+@torch.no_grad()
+def soft_update(target: list[Tensor], source: list[Tensor], tau: float) -> None:
+    """Polyak averaging target ← target + τ (source − target); τ = 1 copies, τ = 0 leaves it unchanged."""
+    torch._foreach_lerp_(target, source, tau)
+
+
+def _init_uniform_(t: Tensor, fan_in: int, gen: torch.Generator) -> None:
+    bound = 1.0 / math.sqrt(fan_in)  # PyTorch's default Linear init range, drawn from our own generator
+    with torch.no_grad():
+        t.uniform_(-bound, bound, generator=gen)
+
+
+# ------------------------------------------------------------------------------------------ networks
+
+
+class MLP(nn.Module):
+    """Linear–ReLU–…–Linear. Input (B, in) → output (B, out)."""
+
+    def __init__(self, sizes: list[int], gen: torch.Generator) -> None:
+        super().__init__()
+        self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in itertools.pairwise(sizes))
+        for layer in self.layers:
+            _init_uniform_(layer.weight, layer.in_features, gen)
+            _init_uniform_(layer.bias, layer.in_features, gen)
+
+    def forward(self, x: Tensor) -> Tensor:
+        for layer in self.layers[:-1]:
+            x = torch.relu(layer(x))
+        return self.layers[-1](x)
+
+
+class GaussianPolicy(nn.Module):
+    """π(a|s) = N(tanh(f(s)), diag(σ²)), log σ a free vector clamped to [min, max] (no tanh Jacobian).
+
+    ``forward`` returns the mean action in [−1, 1], the evaluation action (paper §3.4).
+    """
+
+    def __init__(
+        self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], gen: torch.Generator, log_std_range
+    ) -> None:
+        super().__init__()
+        self.net = MLP([obs_dim, *hidden, act_dim], gen)
+        self.log_std = nn.Parameter(torch.zeros(act_dim))
+        self.log_std_min, self.log_std_max = (float(x) for x in log_std_range)
+
+    def forward(self, obs: Tensor) -> Tensor:
+        return torch.tanh(self.net(obs))
+
+    def log_prob(self, obs: Tensor, act: Tensor) -> Tensor:
+        """log π(a|s) summed over action dimensions, shape (B,)."""
+        mean = self(obs).float()
+        log_std = self.log_std.clamp(self.log_std_min, self.log_std_max)
+        z = (act - mean) * torch.exp(-log_std)
+        return (-0.5 * z.square() - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+
+
+class EnsembleLinear(nn.Module):
+    """E independent linear layers in one batched matmul: (E, B, in) → (E, B, out) via torch.baddbmm."""
+
+    def __init__(self, n: int, in_f: int, out_f: int, gen: torch.Generator) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(n, in_f, out_f))
+        self.bias = nn.Parameter(torch.empty(n, 1, out_f))
+        _init_uniform_(self.weight, in_f, gen)
+        _init_uniform_(self.bias, in_f, gen)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+class TwinQ(nn.Module):
+    """Both critics Q_1, Q_2 as one ensemble; forward(obs (B, o), act (B, a)) → (2, B)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], gen: torch.Generator, n: int = 2):
+        super().__init__()
+        sizes = [obs_dim + act_dim, *hidden, 1]
+        self.n = n
+        self.layers = nn.ModuleList(EnsembleLinear(n, a, b, gen) for a, b in itertools.pairwise(sizes))
+
+    def forward(self, obs: Tensor, act: Tensor) -> Tensor:
+        x = torch.cat([obs, act], dim=-1)
+        first = self.layers[0]
+        # the input is shared: one (B, in) @ (in, E*out) matmul instead of E copies of the input
+        w = first.weight.permute(1, 0, 2).reshape(x.shape[-1], -1)
+        h = (x @ w).view(x.shape[0], self.n, -1).transpose(0, 1) + first.bias
+        for layer in self.layers[1:]:
+            h = layer(torch.relu(h))
+        return h.squeeze(-1)
+
+
+class ValueFunction(nn.Module):
+    """V(s): forward(obs (B, o)) → (B,)."""
+
+    def __init__(self, obs_dim: int, hidden: tuple[int, ...], gen: torch.Generator) -> None:
+        super().__init__()
+        self.net = MLP([obs_dim, *hidden, 1], gen)
+
+    def forward(self, obs: Tensor) -> Tensor:
+        return self.net(obs).squeeze(-1)
+
+
+class Batch(NamedTuple):
+    """A minibatch: obs (B, o) normalised, act (B, a) in [−1, 1], rew (B,), mask = 1 − terminal, next_obs."""
+
+    obs: Tensor
+    act: Tensor
+    rew: Tensor
+    mask: Tensor
+    next_obs: Tensor
+
+
+# ------------------------------------------------------------------------------------------ algorithm
+
+
+class IQL:
+    """The three IQL updates on a GaussianPolicy, a TwinQ (+ frozen target copy) and a ValueFunction."""
+
+    def __init__(
+        self, obs_dim: int, act_dim: int, config: IQLConfig, obs_mean: Tensor | None = None, obs_std=None
+    ) -> None:
+        config.validate()
+        self.config, self.obs_dim, self.act_dim = config, obs_dim, act_dim
+        gen = torch.Generator().manual_seed(config.seed)
+        h = tuple(config.hidden)
+        self.actor = GaussianPolicy(obs_dim, act_dim, h, gen, (config.log_std_min, config.log_std_max))
+        self.q = TwinQ(obs_dim, act_dim, h, gen)
+        self.v = ValueFunction(obs_dim, h, gen)
+        self.q_target = copy.deepcopy(self.q).requires_grad_(False)
+        self.obs_mean = torch.zeros(obs_dim) if obs_mean is None else obs_mean.float().clone()
+        self.obs_std = torch.ones(obs_dim) if obs_std is None else obs_std.float().clone()
+        adam = dict(fused=True)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.policy_lr, **adam)
+        self.q_opt = torch.optim.Adam(self.q.parameters(), lr=config.value_lr, **adam)
+        self.v_opt = torch.optim.Adam(self.v.parameters(), lr=config.value_lr, **adam)
+        self._q_params = list(self.q.parameters())
+        self._qt_params = list(self.q_target.parameters())
+        self.step = 0  # gradient steps done (host-side counter: no sync)
+
+    def _autocast(self) -> contextlib.AbstractContextManager:
+        return torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.config.bf16)
+
+    # --- the three losses -------------------------------------------------------------------------
+    def _update_v(self, obs: Tensor, q_target: Tensor) -> tuple[Tensor, Tensor]:
+        """One Adam step on L_V = E[L2_τ(Q̄ − V(s))]; returns (loss, V(s) before the step), both detached."""
+        with self._autocast():
+            v = self.v(obs).float()
+        loss = expectile_loss(q_target - v, self.config.expectile)
+        self.v_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.v_opt.step()
+        return loss.detach(), v.detach()
+
+    def _update_q(self, obs: Tensor, act: Tensor, y: Tensor) -> tuple[Tensor, Tensor]:
+        """Adam step on L_Q = Σ_i mean((Q_i(s, a) − y)²), y = r + γ (1 − d) V(s'); returns (loss, Q)."""
+        with self._autocast():
+            q = self.q(obs, act).float()
+        loss = (q - y).square().mean(dim=1).sum()
+        self.q_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.q_opt.step()
+        return loss.detach(), q.detach()
+
+    def _update_policy(self, obs: Tensor, act: Tensor, adv: Tensor) -> tuple[Tensor, Tensor]:
+        """One Adam step on L_π = −E[w(A) log π(a|s)] with detached weights; returns (loss, weights)."""
+        c = self.config
+        w = advantage_weights(adv.detach(), c.beta, c.beta_convention, c.exp_adv_clip)
+        with self._autocast():
+            logp = self.actor.log_prob(obs, act)
+        loss = -(w * logp).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.actor_opt.step()
+        return loss.detach(), w
+
+    def update(self, batch: Batch) -> dict[str, Tensor]:
+        """One gradient step in ``config.update_order``; returns detached scalar tensors (no host sync).
+
+        "policy_loss" and "weight_mean" are present only on policy steps (step ≡ 0 mod policy_update_period).
+        """
+        c = self.config
+        obs, act, rew, mask, next_obs = batch
+        policy_step = self.step % c.policy_update_period == 0
+        with torch.no_grad(), self._autocast():
+            q_bar = self.q_target(obs, act).float().amin(dim=0)  # Q̄(s, a) = min_i Q_target,i
+        if c.update_order == "rlkit":  # all from pre-update parameters
+            with torch.no_grad(), self._autocast():
+                next_v = self.v(next_obs).float()
+            v_loss, v = self._update_v(obs, q_bar)
+        else:  # jax: V step first; actor and Q target use the new V
+            v_loss, v = self._update_v(obs, q_bar)
+            with torch.no_grad(), self._autocast():
+                if policy_step:
+                    v, next_v = self.v(torch.cat([obs, next_obs])).float().chunk(2)
+                else:
+                    next_v = self.v(next_obs).float()
+        out = {"v_loss": v_loss, "v_mean": v.mean(), "adv_mean": (q_bar - v).mean()}
+        if policy_step:
+            out["policy_loss"], w = self._update_policy(obs, act, q_bar - v)
+            out["weight_mean"] = w.mean()
+        y = rew + c.discount * mask * next_v
+        out["q_loss"], q = self._update_q(obs, act, y)
+        out["q1_mean"], out["q2_mean"] = q.mean(dim=1).unbind()
+        soft_update(self._qt_params, self._q_params, c.target_tau)
+        self.step += 1
+        return out
+
+    @torch.no_grad()
+    def evaluate(self, obs: Tensor, act: Tensor) -> dict[str, Tensor]:
+        """Mean predicted Q1, Q2 and V on a fixed batch (normalised obs), in float32."""
+        q = self.q(obs, act)
+        return {"eval_q1": q[0].mean(), "eval_q2": q[1].mean(), "eval_v": self.v(obs).mean()}
+
+    # --- checkpoints ------------------------------------------------------------------------------
+    def modules(self) -> dict[str, nn.Module]:
+        return {"actor": self.actor, "q": self.q, "q_target": self.q_target, "v": self.v}
+
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        return {"actor_opt": self.actor_opt, "q_opt": self.q_opt, "v_opt": self.v_opt}
+
+    def state_dict(self) -> dict[str, Any]:
+        sd: dict[str, Any] = {k: m.state_dict() for k, m in self.modules().items()}
+        sd.update({k: o.state_dict() for k, o in self.optimizers().items()})
+        sd.update(obs_mean=self.obs_mean, obs_std=self.obs_std, step=self.step)
+        return sd
+
+    def load_state_dict(self, sd: dict[str, Any]) -> None:
+        for k, m in self.modules().items():
+            m.load_state_dict(sd[k])
+        for k, o in self.optimizers().items():
+            o.load_state_dict(sd[k])
+        self.obs_mean = sd["obs_mean"].float().clone()
+        self.obs_std = sd["obs_std"].float().clone()
+        self.step = int(sd["step"])
