@@ -1,0 +1,91 @@
+"""``cdprl train --dataset FILE.h5 --preset {sim,experiment} --out DIR [--set KEY=VALUE ...] [--resume]``.
+
+``--set`` takes any IQLConfig field; the value is parsed by the field's type (ints, floats, booleans
+``true/false``, tuples as ``256,256``, optional values as ``none``). An unknown key is an error naming it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import types
+import typing
+from typing import Any
+
+from cdprl.errors import CdprlError
+from cdprl.iql import PRESETS, IQLConfig, preset
+
+_TRUE, _FALSE = {"1", "true", "yes", "on"}, {"0", "false", "no", "off"}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--dataset", required=True, help="offline-RL dataset (HDF5, cdprl.dataset format)")
+    p.add_argument("--preset", required=True, choices=sorted(PRESETS), help="paper hyperparameters")
+    p.add_argument("--out", required=True, help="output directory (log.csv, checkpoints, policy.*)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override an IQLConfig field (repeatable), e.g. --set epochs=10 --set beta=0.2",
+    )
+    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.json")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _parse_value(key: str, text: str, tp: Any) -> Any:
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):  # X | None
+        if text.strip().lower() in ("none", "null", ""):
+            return None
+        (inner,) = [a for a in args if a is not type(None)]
+        return _parse_value(key, text, inner)
+    try:
+        if tp is bool:
+            t = text.strip().lower()
+            if t not in _TRUE | _FALSE:
+                raise ValueError(f"expected true/false, got {text!r}")
+            return t in _TRUE
+        if tp is int:
+            return int(text)
+        if tp is float:
+            return float(text)
+        if tp is str:
+            return text
+        if origin is tuple:
+            parts = [s for s in text.replace("(", "").replace(")", "").split(",") if s.strip()]
+            if len(args) == 2 and args[1] is Ellipsis:
+                return tuple(args[0](s) for s in parts)
+            if len(parts) != len(args):
+                raise ValueError(f"expected {len(args)} comma-separated values")
+            return tuple(a(s) for a, s in zip(args, parts, strict=True))
+    except ValueError as exc:
+        raise CdprlError(f"--set {key}={text}: {exc}") from None
+    raise CdprlError(f"--set {key}: unsupported field type {tp}")
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """['key=value', ...] → {field: typed value}; unknown fields and malformed items raise CdprlError."""
+    hints = typing.get_type_hints(IQLConfig)
+    names = {f.name for f in dataclasses.fields(IQLConfig)}
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep:
+            raise CdprlError(f"--set {item!r}: expected KEY=VALUE")
+        if key not in names or key == "preset":
+            raise CdprlError(f"--set {key}: unknown IQLConfig field '{key}'")
+        out[key] = _parse_value(key, text.strip(), hints[key])
+    return out
+
+
+def main(args: argparse.Namespace) -> int:
+    from cdprl.training import train  # torch import only when the command runs
+
+    cfg = preset(args.preset, **parse_overrides(args.overrides))
+    summary = train(args.dataset, args.out, cfg, progress=not args.no_progress, resume=args.resume)
+    print(json.dumps(summary["last"], sort_keys=False))
+    return 0

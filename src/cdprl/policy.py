@@ -1,0 +1,247 @@
+"""Trained policies on disk (DESIGN §4): safetensors weights + JSON sidecar; load, act, export.
+
+Directory layout: ``policy.safetensors`` (weights, never pickle) and ``policy.json`` (architecture,
+observation normalisation, action scale in metres, full training config, dataset hash, reward transforms).
+The deployed function is the Gaussian policy's mean (paper §3.4: evaluation uses the mean):
+
+    a = tanh(MLP((s − obs_mean) / obs_std)) ∈ [−1, 1]^act_dim,     compensation [m] = a · action_scale_m
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors import SafetensorError, safe_open
+from safetensors.torch import save_file
+from torch import Tensor, nn
+
+from cdprl.errors import CdprlError
+from cdprl.io import atomic_path, sha256_file, write_json_atomic
+
+WEIGHTS, SIDECAR = "policy.safetensors", "policy.json"
+FORMAT = "cdprl-policy"
+FORMAT_VERSION = 1
+_PICKLE_SUFFIXES = (".pt", ".pth", ".pkl", ".pickle", ".ckpt", ".bin")
+
+
+class DeterministicActor(nn.Module):
+    """Raw observation (N, obs_dim) → mean action (N, act_dim) in [−1, 1]; normalisation inside."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]) -> None:
+        super().__init__()
+        sizes = [obs_dim, *hidden, act_dim]
+        self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in itertools.pairwise(sizes))
+        self.register_buffer("obs_mean", torch.zeros(obs_dim))
+        self.register_buffer("obs_std", torch.ones(obs_dim))
+
+    def forward(self, obs: Tensor) -> Tensor:
+        x = (obs - self.obs_mean) / self.obs_std
+        for layer in self.layers[:-1]:
+            x = torch.relu(layer(x))
+        return torch.tanh(self.layers[-1](x))
+
+
+def expected_shapes(arch: dict[str, Any]) -> dict[str, list[int]]:
+    """Tensor name → shape implied by the sidecar's architecture."""
+    sizes = [int(arch["obs_dim"]), *(int(h) for h in arch["hidden"]), int(arch["act_dim"])]
+    shapes = {"obs_mean": [sizes[0]], "obs_std": [sizes[0]], "log_std": [sizes[-1]]}
+    for i, (a, b) in enumerate(itertools.pairwise(sizes)):
+        shapes[f"layers.{i}.weight"] = [b, a]
+        shapes[f"layers.{i}.bias"] = [b]
+    return shapes
+
+
+@dataclass
+class Policy:
+    """A loaded policy: ``act(obs)`` gives the mean action in [−1, 1] for raw observations."""
+
+    module: DeterministicActor
+    meta: dict[str, Any]
+    log_std: Tensor
+
+    @property
+    def obs_dim(self) -> int:
+        return int(self.meta["architecture"]["obs_dim"])
+
+    @property
+    def act_dim(self) -> int:
+        return int(self.meta["architecture"]["act_dim"])
+
+    @property
+    def action_scale_m(self) -> float:
+        return float(self.meta["action_scale_m"])
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """obs (N, obs_dim) (or (obs_dim,)) → action (N, act_dim) float32 in [−1, 1]."""
+        obs = np.asarray(obs, dtype=np.float32)
+        single = obs.ndim == 1
+        obs2 = obs[None] if single else obs
+        if obs2.ndim != 2 or obs2.shape[1] != self.obs_dim:
+            raise CdprlError(f"policy: observations must have shape (N, {self.obs_dim}), got {obs.shape}")
+        out = self.module(torch.from_numpy(np.ascontiguousarray(obs2))).numpy()
+        return out[0] if single else out
+
+    def compensation_m(self, obs: np.ndarray) -> np.ndarray:
+        """Position compensation in metres, act(obs) · action_scale_m (DESIGN §3: |act| < 0.3 mm)."""
+        return self.act(obs).astype(np.float64) * self.action_scale_m
+
+
+def save_policy(
+    out_dir: str | os.PathLike,
+    actor_state: dict[str, Tensor],
+    obs_mean: Tensor,
+    obs_std: Tensor,
+    meta: dict[str, Any],
+) -> Path:
+    """Write policy.safetensors + policy.json; ``actor_state``: GaussianPolicy state dict (net.*, log_std).
+
+    ``meta`` must hold ``architecture`` {obs_dim, act_dim, hidden, ...} and ``action_scale_m``; any other
+    keys (config, dataset hash, reward transforms, normalisation settings) are copied into the sidecar.
+    """
+    out = Path(out_dir)
+    tensors = {
+        k.removeprefix("net."): v.detach().float().contiguous().clone() for k, v in actor_state.items()
+    }
+    tensors["obs_mean"] = obs_mean.detach().float().contiguous().clone()
+    tensors["obs_std"] = obs_std.detach().float().contiguous().clone()
+    shapes = expected_shapes(meta["architecture"])
+    got = {k: list(v.shape) for k, v in tensors.items()}
+    if got != shapes:
+        raise CdprlError(f"{out}: policy tensors {got} do not match the architecture {shapes}")
+    with atomic_path(out / WEIGHTS) as tmp:
+        save_file(tensors, str(tmp), metadata={"format": FORMAT})
+    sidecar = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        **meta,
+        "tensors": shapes,
+        "obs_normalization": {
+            **meta.get("obs_normalization", {}),
+            "mean": tensors["obs_mean"].tolist(),
+            "std": tensors["obs_std"].tolist(),
+        },
+        "weights_sha256": sha256_file(out / WEIGHTS),
+    }
+    write_json_atomic(out / SIDECAR, sidecar)
+    return out
+
+
+def load_policy(path: str | os.PathLike) -> Policy:
+    """Load a policy directory (or its policy.json); checks format, hash and every tensor shape."""
+    path = Path(path)
+    d = path.parent if path.suffix == ".json" else path
+    side, weights = d / SIDECAR, d / WEIGHTS
+    if not side.is_file():
+        raise CdprlError(f"{side}: policy sidecar not found")
+    if not weights.is_file():
+        pickles = sorted(p.name for p in d.glob("*") if p.suffix in _PICKLE_SUFFIXES)
+        extra = f" (found {', '.join(pickles)}: pickle files are refused)" if pickles else ""
+        raise CdprlError(f"{weights}: policy weights not found{extra}")
+    try:
+        meta = json.loads(side.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise CdprlError(f"{side}: not valid JSON: {' '.join(str(exc).split())}") from None
+    if meta.get("format") != FORMAT:
+        raise CdprlError(f"{side}: not a {FORMAT} sidecar (format = {meta.get('format')!r})")
+    for key in ("architecture", "action_scale_m", "weights_sha256"):
+        if key not in meta:
+            raise CdprlError(f"{side}: missing key '{key}'")
+    try:  # safetensors never executes code; a pickle is never unpickled here
+        with safe_open(str(weights), framework="pt") as f:
+            tensors = {k: f.get_tensor(k) for k in f.keys()}
+    except (SafetensorError, OSError) as exc:
+        with open(weights, "rb") as f:
+            head = f.read(4)
+        if head[:1] == b"\x80" or head == b"PK\x03\x04":
+            raise CdprlError(f"{weights}: is a pickle / torch.save file, not safetensors: refused") from None
+        raise CdprlError(
+            f"{weights}: not a readable safetensors file: {' '.join(str(exc).split())}"
+        ) from None
+    if sha256_file(weights) != meta["weights_sha256"]:
+        raise CdprlError(f"{weights}: sha256 does not match {SIDECAR} (weights replaced or corrupt)")
+    arch = meta["architecture"]
+    shapes = expected_shapes(arch)
+    for name, shape in shapes.items():
+        if name not in tensors:
+            raise CdprlError(f"{weights}: missing tensor '{name}'")
+        if list(tensors[name].shape) != shape:
+            raise CdprlError(
+                f"{weights}: tensor '{name}' has shape {list(tensors[name].shape)}, expected {shape}"
+            )
+    extra = sorted(set(tensors) - set(shapes))
+    if extra:
+        raise CdprlError(f"{weights}: unexpected tensor '{extra[0]}'")
+    module = DeterministicActor(int(arch["obs_dim"]), int(arch["act_dim"]), tuple(arch["hidden"]))
+    module.load_state_dict({k: v for k, v in tensors.items() if k != "log_std"})
+    module.eval()
+    return Policy(module=module, meta=meta, log_std=tensors["log_std"])
+
+
+# ----------------------------------------------------------------------------------------------- export
+
+
+def export_torchscript(policy: Policy, path: str | os.PathLike) -> Path:
+    """TorchScript (traced) module for libtorch/C++: raw obs (N, obs_dim) float32 → mean action (N, act_dim).
+
+    torch 2.13 marks torch.jit deprecated (in favour of torch.export); the format still loads in libtorch,
+    so the warning is silenced here. ONNX (:func:`export_onnx`) is the forward-looking deployment format.
+    """
+    path = Path(path)
+    example = torch.zeros(2, policy.obs_dim)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        with torch.no_grad():
+            traced = torch.jit.trace(policy.module, example)
+        with atomic_path(path) as tmp:
+            torch.jit.save(traced, str(tmp))
+    return path
+
+
+def export_onnx(policy: Policy, path: str | os.PathLike, opset: int = 17) -> Path:
+    """ONNX graph built node by node: Sub, Div, (Gemm, Relu)*, Gemm, Tanh; input "obs" [N, obs_dim]."""
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
+    sd = {k: v.detach().numpy().astype(np.float32) for k, v in policy.module.state_dict().items()}
+    n_layers = len(policy.module.layers)
+    inits = [
+        numpy_helper.from_array(sd["obs_mean"], "obs_mean"),
+        numpy_helper.from_array(sd["obs_std"], "obs_std"),
+    ]
+    nodes = [
+        helper.make_node("Sub", ["obs", "obs_mean"], ["x_c"]),
+        helper.make_node("Div", ["x_c", "obs_std"], ["h0"]),
+    ]
+    x = "h0"
+    for i in range(n_layers):
+        w, b = f"layers.{i}.weight", f"layers.{i}.bias"
+        inits += [numpy_helper.from_array(sd[w], w), numpy_helper.from_array(sd[b], b)]
+        nodes.append(helper.make_node("Gemm", [x, w, b], [f"z{i}"], transB=1))
+        x = f"z{i}"
+        if i < n_layers - 1:
+            nodes.append(helper.make_node("Relu", [x], [f"h{i + 1}"]))
+            x = f"h{i + 1}"
+    nodes.append(helper.make_node("Tanh", [x], ["action"]))
+    graph = helper.make_graph(
+        nodes,
+        "cdprl_policy",
+        [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["N", policy.obs_dim])],
+        [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["N", policy.act_dim])],
+        inits,
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)], producer_name="cdprl")
+    model.ir_version = 8
+    onnx.checker.check_model(model)
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        onnx.save(model, str(tmp))
+    return path

@@ -1,0 +1,339 @@
+"""IQL training loop: dataset → tensors, epochs of gradient steps, CSV log, checkpoints, resume, export.
+
+Output directory::
+
+    log.csv                        one row per epoch (losses, mean predicted Q1/Q2/V on a fixed batch: Fig. 9)
+    checkpoint.json                last good checkpoint: epoch, step, tensor file + sha256, state layout
+    checkpoints/epoch_NNNN.safetensors   weights, Adam moments, RNG states of that checkpoint
+    policy.safetensors, policy.json      the final policy (cdprl.policy)
+
+Determinism: ``torch.set_num_threads(config.threads)`` and ``torch.use_deterministic_algorithms(True)`` during
+training; the same seed, data and thread count give the same bits, and resuming from a checkpoint gives the
+bits of the uninterrupted run. Scalars are accumulated as tensors and read once per epoch (no per-step sync).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors.torch import load_file, save_file
+from torch import Tensor
+from tqdm import tqdm
+
+from cdprl.dataset import Dataset, read_dataset
+from cdprl.errors import CdprlError
+from cdprl.io import atomic_path, sha256_file, write_json_atomic, write_text_atomic
+from cdprl.iql import IQL, Batch, IQLConfig, resolve_reward_transform
+from cdprl.policy import save_policy
+
+LOG_COLUMNS = (
+    "epoch",
+    "steps",
+    "v_loss",
+    "q_loss",
+    "policy_loss",
+    "v_mean",
+    "adv_mean",
+    "weight_mean",
+    "eval_q1",
+    "eval_q2",
+    "eval_q_mean",
+    "eval_v",
+    "steps_per_s",
+    "elapsed_s",
+)
+TIMING_COLUMNS = ("steps_per_s", "elapsed_s")
+_STEP_KEYS = ("v_loss", "q_loss", "v_mean", "adv_mean")
+_POLICY_KEYS = ("policy_loss", "weight_mean")
+# seeds of the independent random streams, derived from config.seed (network init uses config.seed itself)
+_SAMPLE_STREAM, _EVAL_STREAM = 0x5A3D, 0xE7A1
+
+
+class Data:
+    """The dataset as one float32 tensor table [obs | act | rew | mask | next_obs] for one-gather sampling."""
+
+    def __init__(self, ds: Dataset, config: IQLConfig) -> None:
+        self.obs_dim, self.act_dim, self.n = ds.obs_dim, ds.act_dim, ds.n
+        obs = torch.from_numpy(ds.observations).double()
+        if config.normalize_observations:
+            self.obs_mean = obs.mean(0).float()
+            self.obs_std = (obs.std(0) + config.obs_norm_eps).float()
+        else:
+            self.obs_mean, self.obs_std = torch.zeros(self.obs_dim), torch.ones(self.obs_dim)
+        self.data_stage = ds.reward_transform
+        self.reward_scale, self.reward_shift = resolve_reward_transform(config, self.data_stage)
+        rew = torch.from_numpy(ds.rewards).double() * self.reward_scale + self.reward_shift
+        mask = 1.0 - torch.from_numpy(ds.terminals).double()  # time-outs bootstrap: mask stays 1
+
+        def norm(x: Any) -> Tensor:
+            return (torch.from_numpy(x) - self.obs_mean) / self.obs_std
+
+        self.table = torch.cat(
+            [
+                norm(ds.observations),
+                torch.from_numpy(ds.actions),
+                rew[:, None].float(),
+                mask[:, None].float(),
+                norm(ds.next_observations),
+            ],
+            dim=1,
+        ).contiguous()
+        if not torch.isfinite(self.table).all():
+            raise CdprlError(f"{ds.path}: non-finite training rewards after the reward transform")
+
+    def batch(self, idx: Tensor) -> Batch:
+        t = self.table.index_select(0, idx)
+        o, a = self.obs_dim, self.act_dim
+        return Batch(t[:, :o], t[:, o : o + a], t[:, o + a], t[:, o + a + 1], t[:, o + a + 2 :])
+
+
+# ------------------------------------------------------------------------------------ checkpoint I/O
+
+
+def _flatten(obj: Any, prefix: str, tensors: dict[str, Tensor]) -> Any:
+    """Nested state → JSON skeleton; tensors moved to ``tensors`` under their path."""
+    if isinstance(obj, Tensor):
+        tensors[prefix] = obj.detach().contiguous().clone()
+        return {"__tensor__": prefix}
+    if isinstance(obj, dict):
+        return {"__items__": [[k, _flatten(v, f"{prefix}/{k}", tensors)] for k, v in obj.items()]}
+    if isinstance(obj, list | tuple):
+        items = [_flatten(v, f"{prefix}/{i}", tensors) for i, v in enumerate(obj)]
+        return {"__tuple__": items} if isinstance(obj, tuple) else items
+    if obj is None or isinstance(obj, bool | int | float | str):
+        return obj
+    raise TypeError(f"cannot checkpoint {type(obj).__name__} at {prefix}")
+
+
+def _unflatten(obj: Any, tensors: dict[str, Tensor]) -> Any:
+    if isinstance(obj, dict):
+        if "__tensor__" in obj:
+            return tensors[obj["__tensor__"]]
+        if "__items__" in obj:
+            return {k: _unflatten(v, tensors) for k, v in obj["__items__"]}
+        if "__tuple__" in obj:
+            return tuple(_unflatten(v, tensors) for v in obj["__tuple__"])
+    if isinstance(obj, list):
+        return [_unflatten(v, tensors) for v in obj]
+    return obj
+
+
+def save_checkpoint(out: Path, iql: IQL, gen: torch.Generator, epoch: int, meta: dict[str, Any]) -> Path:
+    """Tensor file first, then checkpoint.json pointing at it (atomic each); older tensor files removed."""
+    # the only random stream training consumes is ``gen`` (init uses its own seeded generator, see IQL)
+    state = {"iql": iql.state_dict(), "rng": {"sample": gen.get_state()}}
+    tensors: dict[str, Tensor] = {}
+    skeleton = _flatten(state, "s", tensors)
+    rel = f"checkpoints/epoch_{epoch:04d}.safetensors"
+    with atomic_path(out / rel) as tmp:
+        save_file(tensors, str(tmp))
+    write_json_atomic(
+        out / "checkpoint.json",
+        {
+            **meta,
+            "epoch": epoch,
+            "step": iql.step,
+            "file": rel,
+            "sha256": sha256_file(out / rel),
+            "state": skeleton,
+        },
+    )
+    for old in (out / "checkpoints").glob("epoch_*.safetensors"):
+        if old.name != Path(rel).name:
+            old.unlink()
+    return out / rel
+
+
+def load_checkpoint(out: Path, iql: IQL, gen: torch.Generator) -> dict[str, Any]:
+    """Restore ``iql`` and ``gen`` from out/checkpoint.json; returns the checkpoint metadata."""
+    path = out / "checkpoint.json"
+    try:
+        meta = json.loads(path.read_text())
+        file = out / meta["file"]
+        if sha256_file(file) != meta["sha256"]:
+            raise CdprlError(f"{file}: sha256 does not match {path}")
+        state = _unflatten(meta["state"], load_file(str(file)))
+    except (OSError, KeyError, ValueError) as exc:
+        raise CdprlError(f"{path}: unreadable checkpoint: {' '.join(str(exc).split())}") from None
+    iql.load_state_dict(state["iql"])
+    gen.set_state(state["rng"]["sample"])
+    return meta
+
+
+def _read_log(path: Path, n_rows: int) -> list[dict[str, str]]:
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))[:n_rows]
+
+
+def _write_log(path: Path, rows: list[dict[str, Any]]) -> None:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=LOG_COLUMNS, lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    write_text_atomic(path, buf.getvalue())
+
+
+def _fmt(x: float) -> str:
+    return repr(float(x))  # shortest exact round-trip text: logs compare bit for bit
+
+
+# ----------------------------------------------------------------------------------------- training
+
+
+def train(
+    dataset_path: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    config: IQLConfig,
+    progress: bool = True,
+    resume: bool = False,
+) -> dict[str, Any]:
+    """Train IQL on a dataset file into ``out_dir``; returns a summary (last log row, paths).
+
+    ``resume``: continue from out_dir/checkpoint.json (same config except ``epochs``, same dataset).
+    A non-finite loss stops training with CdprlError; the last good checkpoint stays in place.
+    """
+    config.validate()
+    out = Path(out_dir)
+    ckpt = out / "checkpoint.json"
+    if ckpt.exists() and not resume:
+        raise CdprlError(f"{ckpt}: exists; resume it (--resume) or choose another output directory")
+    ds = read_dataset(dataset_path)
+    threads, deterministic = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
+    torch.set_num_threads(config.threads)
+    torch.use_deterministic_algorithms(True)
+    try:
+        return _train(ds, out, config, progress, resume and ckpt.exists())
+    finally:
+        torch.set_num_threads(threads)
+        torch.use_deterministic_algorithms(deterministic)
+
+
+def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bool) -> dict[str, Any]:
+    data = Data(ds, config)
+    iql = IQL(data.obs_dim, data.act_dim, config, data.obs_mean, data.obs_std)
+    gen = torch.Generator().manual_seed(config.seed * 65_537 + _SAMPLE_STREAM)
+    eval_gen = torch.Generator().manual_seed(config.seed * 65_537 + _EVAL_STREAM)
+    eval_batch = data.batch(torch.randint(data.n, (min(config.eval_batch_size, data.n),), generator=eval_gen))
+    meta = {"config": config.to_dict(), "dataset": str(ds.path), "dataset_content_hash": ds.content_hash}
+    start = 0
+    if resume:
+        prev = json.loads((out / "checkpoint.json").read_text())
+        _check_resumable(prev, meta, out)
+        start = load_checkpoint(out, iql, gen)["epoch"]
+    rows: list[dict[str, Any]] = _read_log(out / "log.csv", start)
+    last_good = start if resume else None
+    bar_total = None
+    t_run = time.perf_counter()
+    for epoch in range(start, config.epochs):
+        t0 = time.perf_counter()
+        acc = [torch.zeros(()) for _ in _STEP_KEYS]
+        acc_pi = [torch.zeros(()) for _ in _POLICY_KEYS]
+        n_pi = 0
+        bar = tqdm(
+            total=config.steps_per_epoch,
+            desc=f"epoch {epoch + 1}/{config.epochs}",
+            unit="step",
+            file=sys.stderr,
+            disable=not progress,
+            leave=False,
+            mininterval=0.5,
+        )
+        if bar_total is not None:
+            bar.set_postfix_str(f"total ETA {bar_total}")
+        for _ in range(config.steps_per_epoch):
+            idx = torch.randint(data.n, (config.batch_size,), generator=gen)
+            res = iql.update(data.batch(idx))
+            torch._foreach_add_(acc, [res[k] for k in _STEP_KEYS])
+            if "policy_loss" in res:
+                torch._foreach_add_(acc_pi, [res[k] for k in _POLICY_KEYS])
+                n_pi += 1
+            bar.update(1)
+        bar.close()
+        dt = time.perf_counter() - t0
+        ev = iql.evaluate(eval_batch.obs, eval_batch.act)
+        vals = torch.stack([*acc, *acc_pi, ev["eval_q1"], ev["eval_q2"], ev["eval_v"]]).tolist()  # one sync
+        s = config.steps_per_epoch
+        stats = dict(zip(_STEP_KEYS, (v / s for v in vals[: len(_STEP_KEYS)]), strict=True))
+        pi_vals = vals[len(_STEP_KEYS) : len(_STEP_KEYS) + len(_POLICY_KEYS)]
+        stats.update(zip(_POLICY_KEYS, (v / max(n_pi, 1) for v in pi_vals), strict=True))
+        stats.update(zip(("eval_q1", "eval_q2", "eval_v"), vals[-3:], strict=True))
+        stats["eval_q_mean"] = 0.5 * (stats["eval_q1"] + stats["eval_q2"])
+        bad = [k for k, v in stats.items() if not math.isfinite(v)]
+        if bad:
+            kept = f"last good checkpoint: epoch {last_good}" if last_good else "no checkpoint was written"
+            raise CdprlError(
+                f"{out}: training diverged in epoch {epoch + 1}: non-finite {', '.join(bad)} "
+                f"({bad[0]} = {stats[bad[0]]}); stopped, {kept}"
+            )
+        rows.append(
+            {
+                "epoch": epoch + 1,
+                "steps": iql.step,
+                **{k: _fmt(stats[k]) for k in LOG_COLUMNS if k in stats},
+                "steps_per_s": f"{s / dt:.1f}",
+                "elapsed_s": f"{time.perf_counter() - t_run:.1f}",
+            }
+        )
+        _write_log(out / "log.csv", rows)
+        save_checkpoint(out, iql, gen, epoch + 1, meta)
+        last_good = epoch + 1
+        remaining = (config.epochs - epoch - 1) * dt
+        bar_total = time.strftime("%H:%M:%S", time.gmtime(remaining))
+        if progress:
+            print(
+                f"epoch {epoch + 1}/{config.epochs}: q_loss {stats['q_loss']:.4g} "
+                f"v_loss {stats['v_loss']:.4g} Q {stats['eval_q_mean']:.4g} V {stats['eval_v']:.4g} "
+                f"{s / dt:.0f} steps/s ETA {bar_total}",
+                file=sys.stderr,
+            )
+    _export(out, iql, data, ds, config)
+    last = {k: int(v) if k in ("epoch", "steps") else float(v) for k, v in (rows[-1] if rows else {}).items()}
+    return {"out_dir": str(out), "epochs": config.epochs, "steps": iql.step, "last": last}
+
+
+def _check_resumable(prev: dict[str, Any], meta: dict[str, Any], out: Path) -> None:
+    if prev.get("dataset_content_hash") != meta["dataset_content_hash"]:
+        raise CdprlError(f"{out}/checkpoint.json: was trained on another dataset (content hash differs)")
+    old, new = prev.get("config", {}), meta["config"]
+    for f in fields(IQLConfig):
+        if f.name == "epochs":
+            continue
+        a, b = old.get(f.name), new[f.name]
+        if (list(a) if isinstance(a, list | tuple) else a) != (list(b) if isinstance(b, list | tuple) else b):
+            raise CdprlError(f"{out}/checkpoint.json: cannot resume with changed '{f.name}' ({a!r} -> {b!r})")
+
+
+def _export(out: Path, iql: IQL, data: Data, ds: Dataset, config: IQLConfig) -> None:
+    arch = {
+        "type": "gaussian_mlp_tanh_mean",
+        "obs_dim": data.obs_dim,
+        "act_dim": data.act_dim,
+        "hidden": list(config.hidden),
+        "activation": "relu",
+        "log_std_range": [config.log_std_min, config.log_std_max],
+    }
+    meta = {
+        "architecture": arch,
+        "action_scale_m": float(ds.attrs["action_scale_m"]),
+        "obs_normalization": {"enabled": config.normalize_observations, "eps": config.obs_norm_eps},
+        "config": config.to_dict(),
+        "dataset": {"path": str(ds.path), "content_hash": ds.content_hash, "n": ds.n},
+        "reward_transform": {
+            "data_stage": {"scale": data.data_stage[0], "shift": data.data_stage[1]},
+            "training": {"scale": data.reward_scale, "shift": data.reward_shift},
+        },
+        "training": {"epochs": config.epochs, "steps": iql.step},
+    }
+    save_policy(out, iql.actor.state_dict(), iql.obs_mean, iql.obs_std, meta)

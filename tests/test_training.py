@@ -1,0 +1,186 @@
+"""Training loop: outputs, determinism, bit-identical resume, NaN stop, reward transform once, CLI."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from cdprl.cli import main as cli_main
+from cdprl.commands.train import parse_overrides
+from cdprl.dataset import read_dataset, synthetic_dataset, write_dataset
+from cdprl.errors import CdprlError
+from cdprl.iql import IQL, preset
+from cdprl.policy import load_policy
+from cdprl.training import TIMING_COLUMNS, Data, train
+
+TINY = dict(hidden=(32, 32), batch_size=64, steps_per_epoch=25, epochs=3, eval_batch_size=256)
+
+
+@pytest.fixture(scope="module")
+def data_path(tmp_path_factory):
+    p = tmp_path_factory.mktemp("data") / "d.h5"
+    write_dataset(p, *synthetic_dataset(n_episodes=6, steps=40, reward_transform=(0.04, 2.8)))
+    return p
+
+
+@pytest.fixture(scope="module")
+def raw_path(tmp_path_factory):
+    p = tmp_path_factory.mktemp("data") / "raw.h5"
+    write_dataset(p, *synthetic_dataset(n_episodes=3, steps=20))
+    return p
+
+
+def _log(d) -> list[dict]:
+    with open(d / "log.csv", newline="") as f:
+        return [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in csv.DictReader(f)]
+
+
+def _weights(d) -> dict:
+    return load_file(str(d / "policy.safetensors"))
+
+
+def _same(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_outputs(data_path, tmp_path):
+    cfg = preset("experiment", **TINY)
+    summary = train(data_path, tmp_path / "run", cfg, progress=False)
+    run = tmp_path / "run"
+    rows = _log(run)
+    assert [int(r["epoch"]) for r in rows] == [1, 2, 3] and rows[-1]["steps"] == "75"
+    for r in rows:
+        assert all(
+            np.isfinite(float(r[k])) for k in ("q_loss", "v_loss", "policy_loss", "eval_q1", "eval_q2")
+        )
+        assert float(r["eval_q_mean"]) == pytest.approx(0.5 * (float(r["eval_q1"]) + float(r["eval_q2"])))
+    assert summary["steps"] == 75
+    ckpt = json.loads((run / "checkpoint.json").read_text())
+    assert ckpt["epoch"] == 3 and ckpt["step"] == 75
+    assert [p.name for p in (run / "checkpoints").iterdir()] == ["epoch_0003.safetensors"]
+    pol = load_policy(run)
+    ds = read_dataset(data_path)
+    side = pol.meta
+    assert side["dataset"]["content_hash"] == ds.content_hash
+    assert side["action_scale_m"] == pytest.approx(3e-4)
+    # the experiment transform 0.04x + 2.8 was applied by the data stage: training applies the identity
+    assert side["reward_transform"]["data_stage"] == {"scale": 0.04, "shift": 2.8}
+    assert side["reward_transform"]["training"] == {"scale": 1.0, "shift": 0.0}
+    assert side["config"]["policy_lr"] == 3e-5 and side["config"]["hidden"] == [32, 32]
+    np.testing.assert_allclose(
+        side["obs_normalization"]["mean"], ds.observations.mean(0), rtol=1e-5, atol=1e-5
+    )
+    a = pol.act(ds.observations[:10])
+    assert a.shape == (10, 3) and np.all(np.abs(a) <= 1)
+    with pytest.raises(CdprlError, match="exists"):
+        train(data_path, run, cfg, progress=False)
+
+
+def test_reward_transform_applied_once(data_path, raw_path):
+    cfg = preset("experiment", **TINY)
+    done, raw = read_dataset(data_path), read_dataset(raw_path)
+    d = Data(done, cfg)
+    np.testing.assert_array_equal(d.table[:, 33].numpy(), done.rewards)  # identity: already transformed
+    r = Data(raw, cfg)
+    np.testing.assert_allclose(r.table[:, 33].numpy(), 0.04 * raw.rewards + 2.8, rtol=1e-6)
+    np.testing.assert_array_equal(r.table[:, 34].numpy(), 1.0 - raw.terminals)
+    with pytest.raises(CdprlError, match="twice"):
+        Data(done, preset("sim", reward_scale=0.04, reward_shift=2.8))
+
+
+def test_same_seed_same_bits(data_path, tmp_path):
+    cfg = preset("sim", **TINY)
+    train(data_path, tmp_path / "a", cfg, progress=False)
+    torch.manual_seed(12345)  # the global RNG must not matter
+    train(data_path, tmp_path / "b", cfg, progress=False)
+    assert _log(tmp_path / "a") == _log(tmp_path / "b")
+    assert _same(_weights(tmp_path / "a"), _weights(tmp_path / "b"))
+    train(data_path, tmp_path / "c", preset("sim", **{**TINY, "seed": 1}), progress=False)
+    assert not _same(_weights(tmp_path / "a"), _weights(tmp_path / "c"))
+
+
+def test_resume_is_bit_identical(data_path, tmp_path):
+    full = preset("sim", **{**TINY, "epochs": 4})
+    train(data_path, tmp_path / "full", full, progress=False)
+    part = preset("sim", **{**TINY, "epochs": 2})
+    train(data_path, tmp_path / "part", part, progress=False)
+    train(data_path, tmp_path / "part", full, progress=False, resume=True)
+    assert _log(tmp_path / "full") == _log(tmp_path / "part")
+    assert _same(_weights(tmp_path / "full"), _weights(tmp_path / "part"))
+    ck_full = load_file(str(tmp_path / "full/checkpoints/epoch_0004.safetensors"))
+    ck_part = load_file(str(tmp_path / "part/checkpoints/epoch_0004.safetensors"))
+    assert _same(ck_full, ck_part)  # weights, Adam moments and RNG states
+    with pytest.raises(CdprlError, match="changed 'beta'"):
+        train(
+            data_path, tmp_path / "part", preset("sim", **{**TINY, "beta": 3.0}), progress=False, resume=True
+        )
+
+
+def test_nan_stops_with_clear_message_and_keeps_last_good_checkpoint(data_path, tmp_path, monkeypatch):
+    with pytest.raises(CdprlError, match=r"diverged in epoch 1.*no checkpoint") as e:
+        train(data_path, tmp_path / "a", preset("sim", **TINY, value_lr=1e30), progress=False)
+    assert "\n" not in str(e.value)
+    assert not (tmp_path / "a" / "policy.safetensors").exists()
+
+    real, calls = IQL.update, {"n": 0}
+
+    def poisoned(self, batch):  # epoch 2 produces a NaN loss
+        out = real(self, batch)
+        calls["n"] += 1
+        if calls["n"] == 30:
+            out["q_loss"] = out["q_loss"] * float("nan")
+        return out
+
+    monkeypatch.setattr(IQL, "update", poisoned)
+    with pytest.raises(
+        CdprlError, match=r"diverged in epoch 2: non-finite q_loss.*last good checkpoint: epoch 1"
+    ):
+        train(data_path, tmp_path / "b", preset("sim", **TINY), progress=False)
+    assert json.loads((tmp_path / "b" / "checkpoint.json").read_text())["epoch"] == 1
+    assert len(_log(tmp_path / "b")) == 1
+
+
+def test_cli(data_path, tmp_path, capsys):
+    out = tmp_path / "cli"
+    args = [
+        "train",
+        "--dataset",
+        str(data_path),
+        "--preset",
+        "experiment",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
+    sets = [
+        "--set",
+        "epochs=1",
+        "--set",
+        "hidden=32,32",
+        "--set",
+        "batch_size=64",
+        "--set",
+        "steps_per_epoch=5",
+    ]
+    assert cli_main([*args, *sets, "--set", "beta_convention=temperature"]) == 0
+    assert load_policy(out).meta["config"]["beta_convention"] == "temperature"
+    assert json.loads(capsys.readouterr().out)["steps"] == 5
+    assert cli_main([*args, "--set", "betta=3"]) == 1
+    assert "betta" in capsys.readouterr().err
+    assert cli_main([*args, "--set", "epochs=many"]) == 1
+    assert "epochs=many" in capsys.readouterr().err
+
+
+def test_parse_overrides_types():
+    got = parse_overrides(["hidden=64,64", "bf16=true", "reward_transform=none", "beta=0.2", "seed=3"])
+    assert got == {"hidden": (64, 64), "bf16": True, "reward_transform": None, "beta": 0.2, "seed": 3}
+    assert parse_overrides(["reward_transform=0.04,2.8"]) == {"reward_transform": (0.04, 2.8)}
+    with pytest.raises(CdprlError, match="expected 2"):
+        parse_overrides(["reward_transform=1"])
+    with pytest.raises(CdprlError, match="true/false"):
+        parse_overrides(["bf16=maybe"])
