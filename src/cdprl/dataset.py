@@ -27,10 +27,8 @@ import hashlib
 import json
 import math
 import os
-import subprocess
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +37,7 @@ import numpy as np
 
 from cdprl.errors import CdprlError
 from cdprl.io import atomic_path
+from cdprl.provenance import git_state, package_versions
 
 FORMAT_VERSION = 1
 # Fixed order of the top-level arrays; the content hash walks them in this order, then infos/ sorted by name.
@@ -334,33 +333,10 @@ def read_dataset(path: str | os.PathLike, check_hash: bool = True) -> Dataset:
 # ---------------------------------------------------------------------------------------------- merge
 
 
-def package_versions(names: Sequence[str] = ("numpy", "h5py", "torch", "exudyn", "cdprl")) -> dict[str, str]:
-    """Installed versions of the given distributions ('missing' if not installed)."""
-    out = {}
-    for n in names:
-        try:
-            out[n] = metadata.version(n)
-        except metadata.PackageNotFoundError:
-            out[n] = "missing"
-    return out
-
-
-def git_commit(cwd: str | os.PathLike | None = None) -> str:
-    """Current git commit of the working tree (with '-dirty' if modified), or 'unknown'."""
-    try:
-        sha = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, check=True, timeout=10
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=cwd,
-            capture_output=True,
-            text=True,
-            timeout=10,
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return sha + ("-dirty" if dirty else "")
+def provenance_attrs() -> dict[str, Any]:
+    """``packages`` and ``git_commit`` attributes for a file written now (commit + "-dirty" if modified)."""
+    commit, dirty = git_state()
+    return {"packages": package_versions(), "git_commit": (commit or "unknown") + ("-dirty" if dirty else "")}
 
 
 def merge_datasets(paths: Sequence[str | os.PathLike], out_path: str | os.PathLike) -> str:
@@ -388,14 +364,9 @@ def merge_datasets(paths: Sequence[str | os.PathLike], out_path: str | os.PathLi
             continue
         arrays[k] = np.concatenate([getattr(d, k) for d in parts])
     ids, offset = [], 0
-    for d in parts:
-        _, inv = np.unique(d.episode_ids, return_inverse=True)
-        # keep the order of appearance (ids are contiguous blocks but not necessarily sorted)
-        order = np.unique(d.episode_ids, return_index=True)[1]
-        rank = np.empty_like(order)
-        rank[np.argsort(order)] = np.arange(order.size)
-        ids.append(rank[inv] + offset)
-        offset += order.size
+    for d in parts:  # episodes are contiguous blocks (validated): number them in order of appearance
+        ids.append(offset + np.cumsum(np.r_[True, d.episode_ids[1:] != d.episode_ids[:-1]]) - 1)
+        offset = int(ids[-1][-1]) + 1
     arrays["episode_ids"] = np.concatenate(ids).astype(np.int64)
     infos = {k: np.concatenate([d.infos[k] for d in parts]) for k in ref.infos}
     attrs = {
@@ -411,8 +382,7 @@ def merge_datasets(paths: Sequence[str | os.PathLike], out_path: str | os.PathLi
             ]
         },
         "seed": ref.attrs["seed"],
-        "packages": package_versions(),
-        "git_commit": git_commit(),
+        **provenance_attrs(),
         "reward_transform": ref.attrs["reward_transform"],
         "action_scale_m": ref.attrs["action_scale_m"],
     }
