@@ -192,6 +192,25 @@ def _fmt(x: float) -> str:
 # ----------------------------------------------------------------------------------------- training
 
 
+def tune_malloc(mmap_threshold: int = 64 << 20, trim_threshold: int = 256 << 20) -> bool:
+    """Keep glibc from returning freed tensor memory to the OS between gradient steps (process-wide).
+
+    Every step allocates and frees ~0.5–1 MB activation buffers; with glibc's defaults these come from fresh
+    mmap pages, costing ~440 page faults (~1.2 ms CPU) per step here. Fixed thresholds keep them on the heap
+    (the in-process equivalent of preloading jemalloc/tcmalloc). Returns False where mallopt is unavailable.
+    """
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        m_trim_threshold, m_mmap_threshold = -1, -3  # <malloc.h>
+        return bool(
+            libc.mallopt(m_mmap_threshold, mmap_threshold) and libc.mallopt(m_trim_threshold, trim_threshold)
+        )
+    except (OSError, AttributeError):
+        return False
+
+
 def train(
     dataset_path: str | os.PathLike,
     out_dir: str | os.PathLike,
@@ -210,6 +229,7 @@ def train(
     if ckpt.exists() and not resume:
         raise CdprlError(f"{ckpt}: exists; resume it (--resume) or choose another output directory")
     ds = read_dataset(dataset_path)
+    tune_malloc()
     threads, deterministic = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
     torch.set_num_threads(config.threads)
     torch.use_deterministic_algorithms(True)
