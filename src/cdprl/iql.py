@@ -68,7 +68,10 @@ class IQLConfig:
     # training part is derived from the dataset's recorded data-stage transform, so it is never applied twice.
     reward_transform: tuple[float, float] | None = None
     # runtime
-    bf16: bool = False  # bfloat16 autocast of the network forward/backward passes (CPU AMX)
+    # bfloat16 autocast of the network passes (CPU AMX). Measured (cdprl bench iql): ~1.1x the fp32 speed on
+    # the 2-core box, but V errors ~30x and advantage-gap errors ~5x larger at the experiment's reward scale
+    # (Q ~ 2.8 / (1 - γ)): bf16's 8-bit mantissa cannot resolve advantages of ~0.04 on values of ~100. Off.
+    bf16: bool = False
     seed: int = 0
     threads: int = 1  # torch.set_num_threads during training
     eval_batch_size: int = 2048  # fixed batch of dataset (s, a) for the logged mean Q1, Q2, V (Fig. 9)

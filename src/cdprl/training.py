@@ -252,6 +252,8 @@ def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bo
         prev = json.loads((out / "checkpoint.json").read_text())
         _check_resumable(prev, meta, out)
         start = load_checkpoint(out, iql, gen)["epoch"]
+        if start > config.epochs:
+            raise CdprlError(f"{out}/checkpoint.json: already at epoch {start} > epochs = {config.epochs}")
     rows: list[dict[str, Any]] = _read_log(out / "log.csv", start)
     last_good = start if resume else None
     bar_total = None
