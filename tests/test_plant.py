@@ -90,7 +90,7 @@ def test_over_tension_and_workspace_guards(robot):
         check_guards(robot, outside, Guards())
 
 
-def test_solver_failure_is_reported(robot):
+def test_chunk_must_be_a_multiple_of_the_step(robot):
     tm = true_model(robot, enabled=False)
     plant = ElasticPlant(robot, tm, 0.002, inverse_kinematics(robot, robot.home), np.random.default_rng(0))
     with pytest.raises(Exception, match="not a multiple"):

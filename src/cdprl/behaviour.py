@@ -43,38 +43,42 @@ def sample_truncated(
 
 
 @dataclass
-class SimBehaviour:
-    """Eq. (14): act = (1 + eta) m a_ref."""
+class _Behaviour:
+    """Shared: the per-episode coefficient m (``m_size`` values) and the truncated draws."""
 
     m_range: tuple[float, float]
-    eta: float
     dist: str = "truncnorm"
     sigma_frac: float = 0.5
+    m_size = 1
+
+    def draw(self, lo: float, hi: float, size: int) -> np.ndarray:
+        return sample_truncated(self.rng, lo, hi, size, self.dist, self.sigma_frac)
 
     def reset(self, rng: np.random.Generator) -> None:
         self.rng = rng
-        self.m = float(sample_truncated(rng, *self.m_range, 1, self.dist, self.sigma_frac)[0])
-
-    def __call__(self, acc_ref: np.ndarray, dx_ref: np.ndarray, homing: bool) -> np.ndarray:
-        eta = sample_truncated(self.rng, -self.eta, self.eta, 1, self.dist, self.sigma_frac)[0]
-        return (1.0 + eta) * self.m * np.asarray(acc_ref[:3], float)
+        self.m = self.draw(*self.m_range, self.m_size)
 
 
 @dataclass
-class ExperimentBehaviour:
-    """Eq. (15): act_j = m_j dx_j + eta_j, eta_j on [-f m_j dx_j, f m_j dx_j]; zero on homing segments."""
+class SimBehaviour(_Behaviour):
+    """Eq. (14): act = (1 + eta) m a_ref."""
 
-    m_range: tuple[float, float]
-    eta_frac: float
-    dist: str = "truncnorm"
-    sigma_frac: float = 0.5
-
-    def reset(self, rng: np.random.Generator) -> None:
-        self.rng = rng
-        self.m = sample_truncated(rng, *self.m_range, 3, self.dist, self.sigma_frac)
+    eta: float = 0.03
 
     def __call__(self, acc_ref: np.ndarray, dx_ref: np.ndarray, homing: bool) -> np.ndarray:
-        xi = sample_truncated(self.rng, -self.eta_frac, self.eta_frac, 3, self.dist, self.sigma_frac)
+        eta = self.draw(-self.eta, self.eta, 1)[0]
+        return (1.0 + eta) * self.m[0] * np.asarray(acc_ref[:3], float)
+
+
+@dataclass
+class ExperimentBehaviour(_Behaviour):
+    """Eq. (15): act_j = m_j dx_j + eta_j, eta_j on [-f m_j dx_j, f m_j dx_j]; zero on homing segments."""
+
+    eta_frac: float = 0.1
+    m_size = 3
+
+    def __call__(self, acc_ref: np.ndarray, dx_ref: np.ndarray, homing: bool) -> np.ndarray:
+        xi = self.draw(-self.eta_frac, self.eta_frac, 3)
         if homing:
             return np.zeros(3)
         base = self.m * np.asarray(dx_ref[:3], float)

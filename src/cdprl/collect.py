@@ -18,9 +18,8 @@ import numpy as np
 
 from cdprl.behaviour import SimBehaviour
 from cdprl.control import Controller
-from cdprl.dataset import merge_datasets, read_dataset, write_dataset
+from cdprl.dataset import merge_datasets, provenance_attrs, read_dataset, write_dataset
 from cdprl.errors import CdprlError
-from cdprl.provenance import sidecar
 from cdprl.reality import true_model
 from cdprl.robot import Robot, load_robot
 from cdprl.rollout import Episode, Timing, rollout
@@ -101,7 +100,7 @@ def collect_shard(
     c = cfg["collect"][kind]
     bound = float(cfg["mdp"]["action_bound_m"])
     dist, frac = cfg["collect"]["distribution"], cfg["collect"]["truncnorm_sigma_frac"]
-    behaviour = SimBehaviour(tuple(c["m_range"]), c["eta"], dist, frac)
+    behaviour = SimBehaviour(tuple(c["m_range"]), dist, frac, eta=c["eta"])
     controller = Controller(robot, "open_loop")
     timing = sim_timing(cfg, kind)
     episodes, t0, n_term = [], time.perf_counter(), 0
@@ -143,7 +142,7 @@ def collect_shard(
         "seed": int(cfg["collect"]["seed"]),
         "reward_transform": {"scale": 1.0, "shift": 0.0},
         "action_scale_m": bound,
-        **_prov_attrs(),
+        **provenance_attrs(),
     }
     digest = write_dataset(out, arrays, infos, attrs)
     return {
@@ -153,11 +152,6 @@ def collect_shard(
         "wall_s": time.perf_counter() - t0,
         "content_hash": digest,
     }
-
-
-def _prov_attrs() -> dict[str, Any]:
-    p = sidecar("collect", {}, {})
-    return {"packages": p["packages"], "git_commit": p["git_commit"]}
 
 
 def finalise(

@@ -17,6 +17,7 @@ import numpy as np
 from cdprl.errors import CdprlError
 from cdprl.kinematics import inverse_kinematics
 from cdprl.robot import Robot
+from cdprl.tension import closed_form, dynamic_wrench
 
 __all__ = ["CONTROLLERS", "Controller"]
 
@@ -36,18 +37,15 @@ class Controller:
             self.unstretched_home = self._unstretched(robot.home[None], np.zeros((1, 6)), np.zeros((1, 6)))[0]
 
     def _unstretched(self, poses: np.ndarray, vel: np.ndarray, acc: np.ndarray) -> np.ndarray:
-        from cdprl.tension import closed_form, dynamic_wrench
-
         r = self.robot
         lengths = inverse_kinematics(r, poses)
         wrench = dynamic_wrench(r, poses, vel, acc)
-        forces = np.empty_like(lengths)
-        for k in range(poses.shape[0]):
-            forces[k], ok = closed_form(r, poses[k], wrench[k], r.f_min, r.f_max)
-            if not ok:
-                raise CdprlError(
-                    f"open_loop_tension: closed form infeasible at pose {poses[k].round(4).tolist()}"
-                )
+        forces, ok = closed_form(r, poses, wrench, r.f_min, r.f_max)
+        if not np.all(ok):
+            k = int(np.argmin(ok))
+            raise CdprlError(
+                f"open_loop_tension: closed form infeasible at pose {poses[k].round(4).tolist()}"
+            )
         return lengths / (1.0 + forces / r.cable["stiffness"])
 
     def commands(

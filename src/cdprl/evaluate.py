@@ -13,12 +13,12 @@ from typing import Any
 
 import numpy as np
 
-from cdprl.collect import plant_truth
+from cdprl.collect import plant_truth, sim_timing
 from cdprl.control import Controller
 from cdprl.errors import CdprlError
 from cdprl.io import write_text_atomic
 from cdprl.robot import load_robot
-from cdprl.rollout import Episode, Timing, rollout
+from cdprl.rollout import Episode, rollout
 from cdprl.trajectory import trajectory_sets
 
 __all__ = ["METRICS", "episode_metrics", "evaluate", "write_rows"]
@@ -47,13 +47,6 @@ def episode_metrics(ep: Episode) -> dict[str, float]:
     rms = np.sqrt((e**2).mean(axis=0))
     vals = [*rms, np.sqrt((n**2).mean()), *np.abs(e[-1]), n[-1], n.max(), *act]
     return dict(zip(METRICS, (float(v) for v in vals), strict=True))
-
-
-def _timing(cfg: dict[str, Any], kind: str) -> Timing:
-    c = cfg["collect"][kind]
-    return Timing(
-        c["dt_dynamics"], c["dt_action"], c["dt_action"], c["steps"], int(cfg["mdp"]["action_delay_cycles"])
-    )
 
 
 def evaluate(
@@ -94,7 +87,7 @@ def evaluate(
                 sets[name],
                 base,
                 policy_fn,
-                _timing(cfg, kind),
+                sim_timing(cfg, kind),
                 rng,
                 bound,
                 float(cfg["mdp"]["reward_action_weight"]),

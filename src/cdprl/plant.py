@@ -12,9 +12,9 @@ Model (SI units):
   L0 = L_ref + u_i follows the winch coordinate u_i (paid-out cable, m);
 * winch i: one coordinate u_i with the drum and motor inertia reflected to the cable (mass J/r^2);
 * drive i: cascaded position loop of the servo drive: a velocity command K_v (c_i - u_i) (+ the command's
-  own velocity unless ``servo_lag``) tracked by a stiff velocity loop of gain K_vel, plus the holding
-  force (feed-forward of the cable tension, corrected by an integral of the position error updated every
-  control chunk, i.e. the PI of the PLC).  The command c_i(t) is a ramp per control chunk (the PLC
+  own velocity unless ``servo_lag``) tracked by a stiff velocity loop of gain K_vel whose integral
+  (updated every control chunk) holds the cable tension, so no static error remains while the following
+  error v / K_v of a ramp does.  The command c_i(t) is a ramp per control chunk (the PLC
   interpolating between cycles); it is realised by a command coordinate driven at constant velocity by a
   velocity-level coordinate constraint, so no Python runs inside a chunk.
 * pulleys (reality gap): the pose-dependent extra path length over each swivelling pulley is applied to
@@ -50,6 +50,7 @@ from cdprl.kinematics import inverse_kinematics, rotation_matrix
 from cdprl.reality import TrueModel
 from cdprl.robot import Robot
 from cdprl.statics import cable_paths, static_equilibrium
+from cdprl.tension import closed_form, gravity_wrench
 
 __all__ = ["ElasticPlant", "PlantState", "euler_xyz_from_matrix"]
 
@@ -65,6 +66,20 @@ class PlantState:
     tensions: np.ndarray  # (m,) measured tensions [N] (noise, bias)
     true_tensions: np.ndarray  # (m,) N
     winch: np.ndarray  # (m,) true paid-out length u [m]
+
+
+def _coordinate(mbs, initial: float, mass: float) -> tuple[int, int]:
+    """A 1-D coordinate (node with a point mass [kg], starting at rest at ``initial`` m) and its marker."""
+    node = mbs.AddNode(
+        NodeGenericODE2(
+            referenceCoordinates=[0.0],
+            initialCoordinates=[initial],
+            initialCoordinates_t=[0.0],
+            numberOfODE2Coordinates=1,
+        )
+    )
+    mbs.AddObject(ObjectMass1D(nodeNumber=node, mass=mass))
+    return node, mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=node, coordinate=0))
 
 
 def euler_xyz_from_matrix(R: np.ndarray) -> np.ndarray:
@@ -100,8 +115,6 @@ class ElasticPlant:
         ea = true.stiffness
 
         # --- homing: platform exactly at home with the nominal closed-form pretension (calibration) ---
-        from cdprl.tension import closed_form, gravity_wrench  # local: tension imports kinematics
-
         home = robot.home
         f_home, ok = closed_form(robot, home, gravity_wrench(robot, home), robot.f_min, robot.f_max)
         if not ok:
@@ -173,16 +186,7 @@ class ElasticPlant:
         self.n_winch, self.n_cmd, self.o_cable, self.o_cmd, self.l_hold = [], [], [], [], []
         for i in range(m):
             # winch: paid-out length u_i, reflected drum + motor mass
-            n_w = mbs.AddNode(
-                NodeGenericODE2(
-                    referenceCoordinates=[0.0],
-                    initialCoordinates=[float(u0[i])],
-                    initialCoordinates_t=[0.0],
-                    numberOfODE2Coordinates=1,
-                )
-            )
-            mbs.AddObject(ObjectMass1D(nodeNumber=n_w, mass=r.winch["reflected_mass"]))
-            m_w = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=n_w, coordinate=0))
+            n_w, m_w = _coordinate(mbs, float(u0[i]), r.winch["reflected_mass"])
             # cable from base anchor to platform anchor, unstretched length L_ref + u
             m_a = mbs.AddMarker(MarkerBodyRigid(bodyNumber=o_ground, localPosition=list(tm.base_anchors[i])))
             m_b = mbs.AddMarker(
@@ -202,16 +206,7 @@ class ElasticPlant:
                 )
             )
             # drive: command coordinate moving at a set velocity (ramp per chunk)
-            n_c = mbs.AddNode(
-                NodeGenericODE2(
-                    referenceCoordinates=[0.0],
-                    initialCoordinates=[float(u0[i])],
-                    initialCoordinates_t=[0.0],
-                    numberOfODE2Coordinates=1,
-                )
-            )
-            mbs.AddObject(ObjectMass1D(nodeNumber=n_c, mass=1.0))
-            m_c = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=n_c, coordinate=0))
+            n_c, m_c = _coordinate(mbs, float(u0[i]), 1.0)
             o_v = mbs.AddObject(
                 ObjectConnectorCoordinate(markerNumbers=[m_ground, m_c], offset=0.0, velocityLevel=True)
             )
