@@ -118,35 +118,29 @@ iql:
   steps_per_epoch: 100
   batch_size: 512
   hidden: [256, 256]
-  device: cpu
   torch_threads: 1
-  beta_conventions: [inverse]
   policies:
     linear: [linear]
     circular: [circular]
     combined: [linear, circular]
-  sim:
-    lr_policy: 1.0e-5
-    lr_q: 2.0e-5
-    lr_v: 2.0e-5
-    policy_update_period: 3
+  sim:                          # §3.5 (preset "sim"); IQLConfig field names
+    policy_lr: 1.0e-5
+    value_lr: 2.0e-5            # Q and V
+    policy_update_period: 3     # "policy weights update delayed by three cycles"
     discount: 0.99
     beta: 5.0
+    beta_convention: inverse_temperature   # exp(beta A) (IQL paper); ablation beta_temperature: exp(A / beta)
     expectile: 0.85
-    clip_score: 100.0
-    reward_transform: unit
-  experiment:
-    lr_policy: 3.0e-5
-    lr_q: 1.0e-5
-    lr_v: 1.0e-5
+    exp_adv_clip: 100.0
+  experiment:                   # Table 1 (preset "experiment"); rewards 0.04 r + 2.8 applied by the data stage
+    policy_lr: 3.0e-5
+    value_lr: 1.0e-5
     policy_update_period: 1
     discount: 0.99
     beta: 5.0
+    beta_convention: inverse_temperature
     expectile: 0.85
-    clip_score: 100.0
-    reward_transform: affine
-    reward_scale: 0.04
-    reward_shift: 2.8
+    exp_adv_clip: 100.0
 
 evaluate:
   controllers: [open_loop, open_loop_tension, drl]

@@ -97,7 +97,35 @@ def collect_targets():
 
 def evaluate_targets():
     ctrl = [c for c in config["evaluate"]["controllers"] if c != "drl"]
-    return [f"{OUT}/sim/eval/{c}.csv" for c in ctrl]
+    out = [f"{OUT}/sim/eval/{c}.csv" for c in ctrl]
+    if "drl" in config["evaluate"]["controllers"]:
+        out += [
+            f"{OUT}/sim/eval/drl_{p}_seed{s}.csv"
+            for p in config["iql"]["policies"]
+            for s in SEEDS
+        ]
+    return out
+
+
+def policy_dataset(policy):
+    """The simulation dataset a policy trains on: its single kind, or ``combined`` for linear + circular."""
+    kinds = sorted(config["iql"]["policies"][policy])
+    return kinds[0] if len(kinds) == 1 else "combined"
+
+
+def iql_sets(preset, seed):
+    """``--set KEY=VALUE`` arguments for ``cdprl train``: the config's overrides of the preset."""
+    iql = config["iql"]
+    sets = dict(iql[preset])
+    sets.update(
+        epochs=iql["epochs"],
+        steps_per_epoch=iql["steps_per_epoch"],
+        batch_size=iql["batch_size"],
+        hidden=",".join(str(h) for h in iql["hidden"]),
+        threads=iql["torch_threads"],
+        seed=seed,
+    )
+    return " ".join(f"--set {k}={v}" for k, v in sorted(sets.items()))
 
 
 def all_targets():

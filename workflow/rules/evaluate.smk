@@ -22,3 +22,30 @@ rule eval_baseline:
     shell:
         "cdprl evaluate --config {params.cfg:q} --controller {wildcards.controller} "
         "--out {output.metrics} --series {output.series} > {log} 2>&1"
+
+
+rule eval_policy:
+    input:
+        policy=rules.train_sim.output.policy,
+        sidecar=rules.train_sim.output.sidecar,
+        robots=robot_files(),
+        src=SRC_FILES,
+        lock=LOCK,
+    output:
+        metrics=f"{OUT}/sim/eval/drl_{{policy}}_seed{{seed}}.csv",
+        series=f"{OUT}/sim/eval/drl_{{policy}}_seed{{seed}}.npz",
+    log:
+        f"{OUT}/logs/evaluate/drl_{{policy}}_seed{{seed}}.log",
+    benchmark:
+        f"{OUT}/benchmarks/evaluate/drl_{{policy}}_seed{{seed}}.tsv"
+    wildcard_constraints:
+        seed=r"\d+",
+    conda:
+        CONDA_ENV
+    params:
+        cfg=cfg_json("robot", "plant", "mdp", "collect", "trajectories", "evaluate"),
+        policy_dir=lambda wc, input: os.path.dirname(input.policy),
+    shell:
+        "cdprl evaluate --config {params.cfg:q} --controller drl --policy {params.policy_dir} "
+        "--label {wildcards.policy} --seed {wildcards.seed} --out {output.metrics} "
+        "--series {output.series} > {log} 2>&1"

@@ -30,23 +30,21 @@ $defs:
     type: string
     minLength: 1
   iql_overrides:
-    description: overrides of a cdprl.iql preset; unset keys keep the preset's value
+    description: overrides of a cdprl.iql preset (IQLConfig field names); unset keys keep the preset's value
     type: object
     additionalProperties: false
     properties:
-      lr_policy: {type: number, exclusiveMinimum: 0}
-      lr_q: {type: number, exclusiveMinimum: 0}
-      lr_v: {type: number, exclusiveMinimum: 0}
+      policy_lr: {type: number, exclusiveMinimum: 0}
+      value_lr: {type: number, exclusiveMinimum: 0, description: "lr of the Q and V networks"}
       policy_update_period: {type: integer, minimum: 1}
       discount: {type: number, minimum: 0, maximum: 1}
       beta: {type: number, exclusiveMinimum: 0}
+      beta_convention: {enum: [inverse_temperature, temperature]}
       expectile: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
-      clip_score: {type: number, exclusiveMinimum: 0}
+      exp_adv_clip: {type: number, exclusiveMinimum: 0}
       target_tau: {type: number, exclusiveMinimum: 0, maximum: 1}
-      update_semantics: {enum: [rlkit, jax]}
-      reward_transform: {enum: [unit, affine, none]}
-      reward_scale: {type: number}
-      reward_shift: {type: number}
+      update_order: {enum: [jax, rlkit]}
+      normalize_observations: {type: boolean}
   sim_collect:
     type: object
     additionalProperties: false
@@ -214,14 +212,7 @@ properties:
       steps_per_epoch: {type: integer, minimum: 1}
       batch_size: {type: integer, minimum: 1, default: 512}
       hidden: {type: array, items: {type: integer, minimum: 1}, minItems: 1, default: [256, 256]}
-      device: {enum: [cpu, cuda, auto], default: cpu}
       torch_threads: {type: integer, minimum: 1, default: 1}
-      beta_conventions:
-        type: array
-        items: {enum: [inverse, temperature]}
-        minItems: 1
-        uniqueItems: true
-        default: [inverse]
       policies:
         type: object
         default: {linear: [linear], circular: [circular], combined: [linear, circular]}

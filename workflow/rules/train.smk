@@ -1,0 +1,27 @@
+# Stage "train": IQL on the simulation datasets, one job per (policy, seed) (paper §3.5, Table 1).
+
+
+rule train_sim:
+    input:
+        dataset=lambda wc: f"{OUT}/sim/datasets/{policy_dataset(wc.policy)}.h5",
+        src=SRC_FILES,
+        lock=LOCK,
+    output:
+        policy=f"{OUT}/sim/policies/{{policy}}/seed{{seed}}/policy.safetensors",
+        sidecar=f"{OUT}/sim/policies/{{policy}}/seed{{seed}}/policy.json",
+        log_csv=f"{OUT}/sim/policies/{{policy}}/seed{{seed}}/log.csv",
+    log:
+        f"{OUT}/logs/train/{{policy}}_seed{{seed}}.log",
+    benchmark:
+        f"{OUT}/benchmarks/train/{{policy}}_seed{{seed}}.tsv"
+    wildcard_constraints:
+        seed=r"\d+",
+    conda:
+        CONDA_ENV
+    threads: 1
+    params:
+        sets=lambda wc: iql_sets("sim", int(wc.seed)),
+        outdir=lambda wc, output: os.path.dirname(output.policy),
+    shell:
+        "cdprl train --dataset {input.dataset} --preset sim --out {params.outdir} {params.sets} "
+        "--no-progress > {log} 2>&1"
