@@ -146,6 +146,8 @@ class ElasticPlant:
         self._last_chunk = 0.0
         self._error = None
 
+    _per_step: Callable[[float], None] | None = None  # hook at every step's start (t = end of step), s
+
     # ---------------------------------------------------------------- geometry helpers
     def _paths(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         R = rotation_matrix(pose[3:6])
@@ -161,7 +163,6 @@ class ElasticPlant:
     # ---------------------------------------------------------------- model
     def _build(self, pose0: np.ndarray, u0: np.ndarray, f0: np.ndarray) -> None:
         r, tm = self.robot, self.true
-        m = r.n_cables
         sc = exu.SystemContainer()
         mbs = sc.AddSystem()
         o_ground = mbs.AddObject(ObjectGround())
@@ -179,6 +180,20 @@ class ElasticPlant:
         )
         self.o_body, self.n_body = body["bodyNumber"], body["nodeNumber"]
 
+        self._add_cables(mbs, o_ground, m_ground, pose0, u0, f0)
+        mbs.Assemble()
+
+        s = self._settings()
+        self.sc, self.mbs, self.settings = sc, mbs, s
+        self.solver = exu.MainSolverImplicitSecondOrder()
+        self.solver.InitializeSolver(mbs, s)
+
+    def _add_cables(
+        self, mbs, o_ground: int, m_ground: int, pose0: np.ndarray, u0: np.ndarray, f0: np.ndarray
+    ) -> None:
+        """Winches, cables and drives (overridden by :class:`cdprl.ancf.FlexiblePlant`)."""
+        r, tm = self.robot, self.true
+        m = r.n_cables
         _, pulley0 = self._paths(pose0)
         self.l_ref = self.l0_home - pulley0  # L0 = L_ref + u ; the pulley's extra path shortens the span
         da = r.cable["damping_ratio"] * tm.stiffness
@@ -228,8 +243,9 @@ class ElasticPlant:
             self.n_cmd.append(n_c)
             self.o_cable.append(o_c)
             self.o_cmd.append(o_v)
-        mbs.Assemble()
 
+    def _settings(self) -> exu.SimulationSettings:
+        """Solver settings: generalized-alpha, modified Newton, tolerances of notes/exudyn.md pitfall 1."""
         s = exu.SimulationSettings()
         ti = s.timeIntegration
         ti.numberOfSteps = 1
@@ -243,9 +259,7 @@ class ElasticPlant:
         s.linearSolver.solverType = exu.LinearSolverType.EXUdense
         s.show.computationTime = False
         s.show.statistics = False
-        self.sc, self.mbs, self.settings = sc, mbs, s
-        self.solver = exu.MainSolverImplicitSecondOrder()
-        self.solver.InitializeSolver(mbs, s)
+        return s
 
     # ---------------------------------------------------------------- stepping
     def _chunk_start(self, enc_cmd_end: np.ndarray, duration: float) -> None:
@@ -263,7 +277,9 @@ class ElasticPlant:
             self.hold += self.k_vel / self.t_int * dv
             for i in range(self.m):
                 mbs.SetLoadParameter(self.l_hold[i], "load", float(self.hold[i]))
-        self._u_prev = self._winch()
+            self._u_prev = u  # one sensor read serves both uses (same state)
+        else:
+            self._u_prev = self._winch()
         self._cmd_prev = self.cmd
         target = self.winch_from_commands(np.asarray(enc_cmd_end, float))
         vel = (target - self.cmd) / duration
@@ -299,7 +315,13 @@ class ElasticPlant:
         """
         n = self._steps(duration)
         self._chunk_start(enc_cmd_end, duration)
-        self._solve(self.t + duration, n)
+        if self._per_step is not None:
+            self.mbs.SetPreStepUserFunction(lambda mbs, t: self._per_step(t))
+        try:
+            self._solve(self.t + duration, n)
+        finally:
+            if self._per_step is not None:
+                self.mbs.SetPreStepUserFunction(0)
         self.t = round(self.t + duration, 12)
         return self.state()
 
@@ -328,6 +350,15 @@ class ElasticPlant:
                 return False
             return True
 
+        if self._per_step is not None:  # subclasses that update the model every step (flexible cables)
+            chunk_hook, per_step = pre_step, self._per_step
+
+            def pre_step(mbs, t: float) -> bool:
+                ok = chunk_hook(mbs, t)
+                if ok:
+                    per_step(t)
+                return ok
+
         self.mbs.SetPreStepUserFunction(pre_step)
         try:
             self._solve(t0 + n_chunks * chunk, n_chunks * spc)
@@ -351,12 +382,18 @@ class ElasticPlant:
             [self.mbs.GetNodeOutput(n, exu.OutputVariableType.Coordinates) for n in self.n_winch], dtype=float
         ).reshape(-1)
 
+    def _tensions(self) -> np.ndarray:
+        """True cable tensions [N] (axial spring force of each rope)."""
+        return np.array(
+            [self.mbs.GetObjectOutput(o, exu.OutputVariableType.ForceLocal) for o in self.o_cable]
+        )
+
     def state(self) -> PlantState:
         mbs, tm = self.mbs, self.true
         pose = self._pose()
         vel = np.asarray(mbs.GetNodeOutput(self.n_body, exu.OutputVariableType.Velocity))
         u = self._winch()
-        f = np.array([mbs.GetObjectOutput(o, exu.OutputVariableType.ForceLocal) for o in self.o_cable])
+        f = self._tensions()
         enc = self.enc_home + u / tm.drum_scale
         enc = self.enc_home + np.round((enc - self.enc_home) / self.enc_quantum) * self.enc_quantum
         noise = self.rng.normal(size=self.m) * tm.tension_sigma if tm.tension_sigma > 0 else 0.0

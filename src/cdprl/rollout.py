@@ -29,7 +29,18 @@ from cdprl.reality import TrueModel
 from cdprl.robot import Robot
 from cdprl.trajectory import Trajectory, sample
 
-__all__ = ["OBS_DIM", "Episode", "EpisodeTerminated", "Guards", "Timing", "check_guards", "rollout"]
+__all__ = [
+    "OBS_DIM",
+    "Episode",
+    "EpisodeTerminated",
+    "Guards",
+    "Timing",
+    "check_guards",
+    "chunks_per_action",
+    "episode_steps",
+    "reward_mm",
+    "rollout",
+]
 
 OBS_DIM = 30
 
@@ -90,6 +101,26 @@ def check_guards(robot: Robot, s: PlantState, guards: Guards) -> None:
         raise EpisodeTerminated(f"left the workspace at t = {s.t:.3f} s")
 
 
+def chunks_per_action(timing: Timing) -> int:
+    """Number n of plant chunks per action cycle (``dt_action = n chunk``), else :class:`CdprlError`."""
+    n_sub = int(round(timing.dt_action / timing.chunk))
+    if n_sub < 1 or abs(n_sub * timing.chunk - timing.dt_action) > 1e-9:
+        raise CdprlError(
+            f"timing: chunk {timing.chunk} s does not divide the action cycle {timing.dt_action} s"
+        )
+    return n_sub
+
+
+def episode_steps(timing: Timing, traj: Trajectory) -> int:
+    """Action cycles of an episode: ``timing.steps``, or the trajectory's duration / dt_action."""
+    return timing.steps if timing.steps is not None else int(round(traj.duration / timing.dt_action))
+
+
+def reward_mm(p: np.ndarray, p_ref: np.ndarray, executed_m: np.ndarray, c: float) -> float:
+    """Eq. (10) in millimetres: -||p - p_ref|| - c act^T act (positions, action in m)."""
+    return -1e3 * float(np.linalg.norm(p - p_ref)) - c * float(np.sum((1e3 * executed_m) ** 2))
+
+
 Policy = Callable[[np.ndarray, dict], np.ndarray]  # (obs (30,), ref info) -> act [m] (3,)
 
 
@@ -104,16 +135,16 @@ def rollout(
     action_bound: float = 3e-4,
     reward_c: float = 10.0,
     guards: Guards = Guards(),
+    plant_cls: Callable[..., ElasticPlant] = ElasticPlant,
 ) -> Episode:
-    """Run one episode; ``policy`` None = no compensation (the base controller alone)."""
-    n_sub = int(round(timing.dt_action / timing.chunk))
-    if n_sub < 1 or abs(n_sub * timing.chunk - timing.dt_action) > 1e-9:
-        raise CdprlError(
-            f"timing: chunk {timing.chunk} s does not divide the action cycle {timing.dt_action} s"
-        )
+    """Run one episode; ``policy`` None = no compensation (the base controller alone).
+
+    ``plant_cls``: the plant model (:class:`ElasticPlant`, or :class:`cdprl.ancf.FlexiblePlant`).
+    """
+    n_sub = chunks_per_action(timing)
     ref = sample(traj, timing.chunk)
     n_ref = ref.t.shape[0]
-    steps = timing.steps if timing.steps is not None else int(round(traj.duration / timing.dt_action))
+    steps = episode_steps(timing, traj)
     n_chunks = steps * n_sub
 
     def at(j: int) -> int:  # reference index of chunk boundary j (held at the end pose afterwards)
@@ -126,7 +157,7 @@ def rollout(
         if policy is not None:
             raise CdprlError("the compensated (DRL) controller uses the open-loop base controller")
     start_cmd = fixed_cmds[0] if fixed_cmds is not None else controller.commands(ref.pos[0])[0]
-    plant = ElasticPlant(robot, true, timing.dt_dynamics, start_cmd, rng)
+    plant = plant_cls(robot, true, timing.dt_dynamics, start_cmd, rng)
 
     m = robot.n_cables
     K = steps
