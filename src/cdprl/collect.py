@@ -25,7 +25,15 @@ from cdprl.robot import Robot, load_robot
 from cdprl.rollout import Episode, Timing, rollout
 from cdprl.trajectory import trajectory_sets
 
-__all__ = ["KINDS", "collect_shard", "episode_list", "episodes_to_arrays", "finalise", "plant_truth"]
+__all__ = [
+    "KINDS",
+    "collect_shard",
+    "episode_list",
+    "episodes_to_arrays",
+    "finalise",
+    "plant_class",
+    "plant_truth",
+]
 
 KINDS = {"linear": 0, "circular": 1, "experiment": 2}
 
@@ -33,6 +41,22 @@ KINDS = {"linear": 0, "circular": 1, "experiment": 2}
 def plant_truth(cfg: dict[str, Any], robot: Robot):
     """The plant's true model for this config (``plant.reality`` false = nominal plant)."""
     return true_model(robot, enabled=bool(cfg["plant"]["reality"]))
+
+
+def plant_class(cfg: dict[str, Any]):
+    """The plant factory for ``plant.mode``: ElasticPlant, or the ANCF FlexiblePlant (``ancf_elements``)."""
+    mode = cfg["plant"].get("mode", "elastic")
+    if mode == "elastic":
+        from cdprl.plant import ElasticPlant
+
+        return ElasticPlant
+    if mode == "flexible":
+        from functools import partial
+
+        from cdprl.ancf import FlexiblePlant
+
+        return partial(FlexiblePlant, n_elements=int(cfg["plant"].get("ancf_elements", 4)))
+    raise CdprlError(f"plant.mode '{mode}': unknown (elastic | flexible)")
 
 
 def episode_list(cfg: dict[str, Any], robot: Robot, kind: str) -> list[tuple[int, str, int]]:
@@ -103,6 +127,7 @@ def collect_shard(
     behaviour = SimBehaviour(tuple(c["m_range"]), dist, frac, eta=c["eta"])
     controller = Controller(robot, "open_loop")
     timing = sim_timing(cfg, kind)
+    plant_cls = plant_class(cfg)
     episodes, t0, n_term = [], time.perf_counter(), 0
     for done, (i, name, j) in enumerate(todo, 1):
         rng = np.random.default_rng(np.random.SeedSequence([int(cfg["collect"]["seed"]), KINDS[kind], i, j]))
@@ -117,6 +142,7 @@ def collect_shard(
             rng,
             bound,
             float(cfg["mdp"]["reward_action_weight"]),
+            plant_cls=plant_cls,
         )
         n_term += ep.terminated
         episodes.append(ep)

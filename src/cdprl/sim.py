@@ -1,0 +1,180 @@
+"""Gymnasium environment of the compensated controller (paper §2.4, §3.1-3.2) on the Exudyn plant.
+
+One :meth:`CdprEnv.step` is one action cycle of :func:`cdprl.rollout.rollout`'s timeline:
+
+* observation s_k (30, float32, DESIGN §3): [encoders at t_{k-1} (8, m), encoders at t_k (8, m), p_ref when
+  the action decided now completes (3, m), measured tensions at t_k (8, N), the action performed in this
+  cycle (3, in units of the bound)];
+* the action a in [-1, 1]^3 is the compensation act = a x ``mdp.action_bound_m`` (0.3 mm per axis); with the
+  one-cycle delay it is performed in cycle k + 1, spread over the cycle's chunks (eq. 16-17):
+  p_a(t) = p_r(t) + act_cum + (i / n) act_exec;
+* reward (eq. 10, mm): r_k = -||p(t_{k+1}) - p_r(t_{k+1})|| - c act_exec^T act_exec,
+  c = ``mdp.reward_action_weight`` (10);
+* terminated when a guard trips (slack, over-tension, workspace) or the solver fails (``info["reason"]``),
+  truncated after the episode's action cycles (``collect.KIND.steps``).
+
+The plant is advanced chunk by chunk with :meth:`ElasticPlant.advance` (the rollout uses the one-call fast
+path :meth:`ElasticPlant.run`; both integrate the same model, so positions agree to solver tolerance).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+
+from cdprl.collect import plant_class, plant_truth, sim_timing
+from cdprl.control import Controller
+from cdprl.errors import CdprlError
+from cdprl.plant import ElasticPlant, PlantFailure, PlantState
+from cdprl.robot import load_robot
+from cdprl.rollout import (
+    OBS_DIM,
+    EpisodeTerminated,
+    Guards,
+    Timing,
+    check_guards,
+    chunks_per_action,
+    episode_steps,
+    reward_mm,
+)
+from cdprl.trajectory import sample, trajectory_sets
+
+__all__ = ["CdprEnv"]
+
+
+class CdprEnv(gym.Env):
+    """The robot, its open-loop base controller and a compensation policy's action, as a gymnasium env.
+
+    Args:
+        cfg: a loaded config (:func:`cdprl.config.load_config`).
+        kind: trajectory kind whose set is sampled at reset (``linear`` | ``circular``); also selects the
+            timing (``collect.KIND``) unless ``timing`` is given.
+        trajectory_set: ``train`` | ``val``: the set a reset without ``options["trajectory"]`` draws from.
+        timing: override of the episode timing (e.g. for the test line or short tests).
+        guards: episode guards (default :class:`cdprl.rollout.Guards`).
+        plant_cls: plant factory; default from ``cfg["plant"]["mode"]`` (:func:`cdprl.collect.plant_class`).
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+
+    def __init__(
+        self,
+        cfg: dict[str, Any],
+        kind: str = "linear",
+        trajectory_set: str = "train",
+        timing: Timing | None = None,
+        guards: Guards | None = None,
+        plant_cls: Callable[..., ElasticPlant] | None = None,
+    ) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.robot = load_robot(cfg["robot"])
+        self.truth = plant_truth(cfg, self.robot)
+        self.sets = trajectory_sets(cfg, self.robot)
+        self.names = sorted(n for n, t in self.sets.items() if t.kind == kind and t.set == trajectory_set)
+        if not self.names:
+            raise CdprlError(f"CdprEnv: no '{trajectory_set}' trajectories of kind '{kind}' in the config")
+        self.timing = timing if timing is not None else sim_timing(cfg, kind)
+        self.n_sub = chunks_per_action(self.timing)
+        self.guards = guards if guards is not None else Guards()
+        self.plant_cls = plant_cls if plant_cls is not None else plant_class(cfg)
+        self.bound = float(cfg["mdp"]["action_bound_m"])  # m per axis
+        self.c = float(cfg["mdp"]["reward_action_weight"])
+        self.controller = Controller(self.robot, "open_loop")
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+        self.plant: ElasticPlant | None = None
+
+    # ------------------------------------------------------------------ timeline helpers
+    def _at(self, j: int) -> int:
+        """Reference index of chunk boundary j (held at the end pose after the trajectory ends)."""
+        return min(j, self.ref.t.shape[0] - 1)
+
+    def _observe(self, s: PlantState) -> np.ndarray:
+        k, d = self.k, self.timing.delay
+        enc_prev = s.encoders if self.enc_prev is None else self.enc_prev
+        j_done = self._at((k + d + 1) * self.n_sub)
+        nxt = self.pending[0] if self.pending else self.exe
+        obs = np.concatenate([enc_prev, s.encoders, self.ref.pos[j_done, :3], s.tensions, nxt / self.bound])
+        return obs.astype(np.float32)
+
+    def _info(self, s: PlantState) -> dict[str, Any]:
+        return {
+            "t": s.t,
+            "p": s.pose[:3].copy(),
+            "p_ref": self.ref.pos[self._at(self.k * self.n_sub), :3].copy(),
+            "tensions": s.tensions.copy(),
+            "true_tensions": s.true_tensions.copy(),
+            "act_cum": self.cum.copy(),
+            "executed": self.exe.copy(),
+            "trajectory": self.traj.name,
+        }
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode at rest at the trajectory's start; ``options["trajectory"]`` picks it by name."""
+        super().reset(seed=seed)
+        name = (options or {}).get("trajectory")
+        if name is None:
+            name = self.names[int(self.np_random.integers(len(self.names)))]
+        if name not in self.sets:
+            raise CdprlError(f"CdprEnv.reset: unknown trajectory '{name}'; known: {sorted(self.sets)}")
+        self.traj = self.sets[name]
+        self.ref = sample(self.traj, self.timing.chunk)
+        self.steps = episode_steps(self.timing, self.traj)
+        plant_rng = np.random.default_rng(int(self.np_random.integers(2**63)))  # sensor noise stream
+        start = self.controller.commands(self.ref.pos[0])[0]
+        self.plant = self.plant_cls(self.robot, self.truth, self.timing.dt_dynamics, start, plant_rng)
+        self.k = 0
+        self.cum, self.exe = np.zeros(3), np.zeros(3)
+        self.pending: deque[np.ndarray] = deque([np.zeros(3)] * self.timing.delay)
+        self.enc_prev: np.ndarray | None = None
+        self.done = False
+        s = self.plant.state()
+        check_guards(self.robot, s, self.guards)  # a valid start never trips (rollout checks it too)
+        self.exe = self.pending.popleft()
+        self.state_ = s
+        return self._observe(s), self._info(s)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Decide act_k = action x bound, perform act_{k-delay} over one action cycle; see the module doc."""
+        if self.plant is None or self.done:
+            raise CdprlError("CdprEnv.step: call reset() first (episode over or not started)")
+        a = np.clip(np.asarray(action, dtype=float).reshape(3), -1.0, 1.0)
+        self.pending.append(a * self.bound)
+        self.enc_prev = self.state_.encoders
+        k, n = self.k, self.n_sub
+        s, reason = self.state_, ""
+        try:
+            for sub in range(n):
+                j1 = k * n + sub + 1
+                pose = self.ref.pos[self._at(j1)].copy()
+                pose[:3] += self.cum + (sub + 1) / n * self.exe
+                s = self.plant.advance(self.controller.commands(pose)[0], self.timing.chunk)
+            check_guards(self.robot, s, self.guards)
+        except (EpisodeTerminated, PlantFailure) as exc:
+            reason = str(exc)
+        executed = self.exe
+        self.k = k + 1
+        self.cum = self.cum + executed  # the cycle's action is now fully performed
+        self.exe = self.pending.popleft()
+        self.state_ = s
+        p_ref = self.ref.pos[self._at(self.k * n), :3]
+        reward = reward_mm(s.pose[:3], p_ref, executed, self.c)
+        terminated = bool(reason)
+        truncated = not terminated and self.k >= self.steps
+        self.done = terminated or truncated
+        info = self._info(s)
+        info["executed"] = executed.copy()  # performed during the cycle just finished
+        if reason:
+            info["reason"] = reason
+        obs = self._observe(s)
+        if not np.all(np.isfinite(obs)):
+            obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
+        return obs, float(reward), terminated, truncated, info
