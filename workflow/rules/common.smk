@@ -128,6 +128,69 @@ def iql_sets(preset, seed):
     return " ".join(f"--set {k}={v}" for k, v in sorted(sets.items()))
 
 
+# ---- figures, tables, summary, run index (workflow/rules/figures.smk) --------------------------------
+def fig8_series():
+    """Series of Fig. 8: open loop and each policy at the first seed (one file per source)."""
+    ctrl = config["evaluate"]["controllers"]
+    out = [f"{OUT}/sim/eval/open_loop.npz"] if "open_loop" in ctrl else []
+    return out + [
+        f"{OUT}/sim/eval/drl_{p}_seed{SEEDS[0]}.npz" for p in config["iql"]["policies"]
+    ]
+
+
+def fig8_metrics():
+    """Metric CSVs beside the Fig. 8 series (the trajectory kinds are read from them)."""
+    return [f[: -len(".npz")] + ".csv" for f in fig8_series()]
+
+
+def training_logs():
+    return [
+        f"{OUT}/sim/policies/{p}/seed{s}/log.csv"
+        for p in config["iql"]["policies"]
+        for s in SEEDS
+    ]
+
+
+def policy_sidecars():
+    return [
+        f"{OUT}/sim/policies/{p}/seed{s}/policy.json"
+        for p in config["iql"]["policies"]
+        for s in SEEDS
+    ]
+
+
+def summary_context():
+    """Run facts printed at the top of summary.md (JSON; a change reruns the tables rule)."""
+    keys = ("outdir", "robot", "seeds")
+    ctx = {k: config[k] for k in keys}
+    ctx.update(
+        plant_mode=config["plant"]["mode"],
+        plant_reality=config["plant"]["reality"],
+        beta_convention=config["iql"]["sim"]["beta_convention"],
+        epochs=config["iql"]["epochs"],
+    )
+    return json.dumps(ctx, sort_keys=True, separators=(",", ":"))
+
+
+def figure_targets():
+    """Fig. 8a/8b and 9 (PNG, PDF, data CSV), the tables, summary.md and runs.csv (needs DRL evaluated)."""
+    if "drl" not in config["evaluate"]["controllers"]:
+        return []
+    figs = ("fig8a_linear", "fig8b_circular", "fig9_returns")
+    return [
+        *(f for n in figs for f in (*figure_files(n), f"{OUT}/figures/{n}.csv")),
+        f"{OUT}/tables/results_table.csv",
+        f"{OUT}/tables/table1_iql.csv",
+        f"{OUT}/summary.md",
+        f"{OUT}/runs.csv",
+    ]
+
+
 def all_targets():
     """Every stage's final outputs, the inputs of the default target (add each stage's function here)."""
-    return [*robot_targets(), *collect_targets(), *evaluate_targets()]
+    return [
+        *robot_targets(),
+        *collect_targets(),
+        *evaluate_targets(),
+        *figure_targets(),
+    ]

@@ -287,3 +287,8 @@ properties:
     default: {}
     properties:
       dpi: {type: integer, minimum: 30, maximum: 1200, default: 150}
+      c1_close_frac:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.2
+        description: claim C1 in summary.md - the combined policy is "close" to a specialist if its RMS is at most this fraction above

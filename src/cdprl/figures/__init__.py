@@ -5,7 +5,8 @@ saves PNG + PDF deterministically (:mod:`cdprl.plotting`).  Command line (used b
 
     python -m cdprl.figures NAME --data DATA --out PATH_WITHOUT_EXT [--dpi N] [--prov PROV.json]
 
-The ``cdprl figures`` sub-command can dispatch here through :data:`FIGURES` and :func:`render`.
+The ``cdprl figures`` sub-command dispatches here: :func:`build` writes a figure's data file from result
+files (Fig. 8, 9), :func:`render` draws it.
 """
 
 from __future__ import annotations
@@ -14,12 +15,21 @@ import importlib
 import os
 from pathlib import Path
 
-__all__ = ["FIGURES", "render"]
+__all__ = ["BUILD_OPTIONS", "FIGURES", "build", "render"]
 
 # figure name -> module under cdprl.figures
 FIGURES: dict[str, str] = {
     "fig2_robot": "cdprl.figures.fig2_robot",
     "fig7_trajectories": "cdprl.figures.fig7_trajectories",
+    "fig8a_linear": "cdprl.figures.fig8_policies",
+    "fig8b_circular": "cdprl.figures.fig8_policies",
+    "fig9_returns": "cdprl.figures.fig9_returns",
+}
+# figures whose data file is built from result files by ``module.build(inputs, data, **options)``
+BUILD_OPTIONS: dict[str, dict[str, str]] = {
+    "fig8a_linear": {"kind": "linear"},
+    "fig8b_circular": {"kind": "circular"},
+    "fig9_returns": {},
 }
 
 
@@ -32,3 +42,12 @@ def render(name: str, data: str | os.PathLike, out: str | os.PathLike, dpi: int 
     module = importlib.import_module(FIGURES[name])
     fig = module.plot(Path(data))
     return savefig(fig, out, dpi=dpi)
+
+
+def build(name: str, inputs: list[str | os.PathLike], data: str | os.PathLike) -> Path:
+    """Write the data file of figure ``name`` from result files ``inputs`` (see :data:`BUILD_OPTIONS`)."""
+    if name not in BUILD_OPTIONS:
+        raise KeyError(f"figure {name!r} has no data builder (its data comes from another stage)")
+    module = importlib.import_module(FIGURES[name])
+    module.build(inputs, data, **BUILD_OPTIONS[name])
+    return Path(data)

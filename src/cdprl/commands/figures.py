@@ -1,0 +1,83 @@
+"""``cdprl figures``: draw a figure from its data file (building the data first when given result files),
+or write the tables and the claims summary.
+
+    cdprl figures NAME [--inputs RESULT ...] --data DATA --out PATH_WITHOUT_EXT [--dpi N] [--prov P]
+    cdprl figures tables --eval CSV ... --sidecars policy.json ... --outdir DIR --summary summary.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from cdprl.errors import CdprlError
+from cdprl.figures import BUILD_OPTIONS, FIGURES, build, render
+from cdprl.provenance import write_sidecar
+
+TABLES = "tables"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("name", choices=[*sorted(FIGURES), TABLES], help="figure to draw, or 'tables'")
+    p.add_argument("--inputs", nargs="+", default=[], help="result files to build the figure's data from")
+    p.add_argument("--data", help="the figure's data file (written first when --inputs is given)")
+    p.add_argument("--out", help="figure path without extension (.png and .pdf are written)")
+    p.add_argument("--dpi", type=int, default=None, help="PNG resolution")
+    p.add_argument("--prov", default=None, help="provenance sidecar JSON to write")
+    g = p.add_argument_group("tables")
+    g.add_argument("--eval", nargs="+", default=[], help="evaluation metric CSVs (baselines and policies)")
+    g.add_argument("--sidecars", nargs="+", default=[], help="policy.json sidecars (Table 1)")
+    g.add_argument("--outdir", help="folder for results_table.{csv,md} and table1_iql.{csv,md}")
+    g.add_argument("--summary", help="claims summary (Markdown) to write")
+    g.add_argument("--close-frac", type=float, default=0.2, help="C1: 'close' = within this fraction")
+    g.add_argument("--context", default="{}", help="JSON object of run facts printed in the summary")
+
+
+def _tables(args: argparse.Namespace) -> list[str]:
+    from pathlib import Path
+
+    from cdprl.tables import (
+        claim_c1,
+        load_eval_rows,
+        results_table,
+        table1,
+        write_results_table,
+        write_summary,
+        write_table1,
+    )
+
+    if not (args.eval and args.sidecars and args.outdir and args.summary):
+        raise CdprlError("tables: need --eval, --sidecars, --outdir and --summary")
+    out = Path(args.outdir)
+    cells = results_table(load_eval_rows(sorted(args.eval)))
+    paths = [
+        str(out / f) for f in ("results_table.csv", "results_table.md", "table1_iql.csv", "table1_iql.md")
+    ]
+    write_results_table(cells, paths[0], paths[1])
+    write_table1(table1(sorted(args.sidecars)), paths[2], paths[3])
+    c1 = claim_c1(cells, close_frac=args.close_frac)
+    write_summary(args.summary, cells, [c1], json.loads(args.context))
+    print(f"C1: {c1.verdict}")
+    return [*paths, args.summary]
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.name == TABLES:
+        written = _tables(args)
+        inputs = [*args.eval, *args.sidecars]
+        params = {"name": TABLES, "close_frac": args.close_frac}
+    else:
+        if not (args.data and args.out):
+            raise CdprlError(f"{args.name}: need --data and --out")
+        if args.inputs:
+            if args.name not in BUILD_OPTIONS:
+                raise CdprlError(f"{args.name}: its data file is written by another stage (no --inputs)")
+            build(args.name, sorted(args.inputs), args.data)
+        written = [str(q) for q in render(args.name, args.data, args.out, dpi=args.dpi)]
+        inputs = [*args.inputs, args.data]
+        params = {"name": args.name, "dpi": args.dpi}
+    if args.prov:
+        write_sidecar(args.prov, f"figure:{args.name}", params, inputs=inputs, extra={"outputs": written})
+    for q in written:
+        print(f"wrote {q}")
+    return 0

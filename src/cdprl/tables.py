@@ -1,0 +1,327 @@
+"""Result tables and the claims summary: results table (policy x trajectory type x metric, mean ± 95 % CI
+over seeds), Table 1 (the IQL parameters actually used, read from the policy sidecars) and ``summary.md``
+(claim C1 of the paper's §3.5 / Fig. 8, evaluated with explicit criteria).
+
+Statistics: each (controller, seed, trajectory kind) is first averaged over that kind's validation
+trajectories; the mean over seeds gets a 95 % confidence half-width ``t_{0.975, n-1} s / sqrt(n)``
+(Student t). With one seed (the deterministic open-loop baselines are evaluated once) the half-width is
+reported as ``nan`` and the interval is the point itself.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+from cdprl.errors import CdprlError
+from cdprl.figures.datafile import read_csv, write_csv
+from cdprl.io import write_text_atomic
+
+__all__ = [
+    "BASELINES",
+    "METRICS",
+    "RESULT_COLUMNS",
+    "TABLE1_COLUMNS",
+    "Claim",
+    "ResultCell",
+    "claim_c1",
+    "load_eval_rows",
+    "results_table",
+    "table1",
+    "write_results_table",
+    "write_summary",
+    "write_table1",
+]
+
+METRICS: tuple[str, ...] = ("rms_mm", "end_mm", "max_mm")
+BASELINES: tuple[str, ...] = ("open_loop", "open_loop_tension")
+RESULT_COLUMNS = ("controller", "kind", "metric", "n_seeds", "mean", "ci95", "lo", "hi")
+TABLE1_COLUMNS = ("parameter", "value", "paper")
+_ORDER = ("open_loop", "open_loop_tension", "linear", "circular", "combined")
+
+# The paper's Table 1 / §3.5 values (simulation preset), for the reader's side-by-side comparison only.
+PAPER_TABLE1: dict[str, str] = {
+    "hidden": "256,256",
+    "batch_size": "512",
+    "epochs": "300",
+    "steps_per_epoch": "600",
+    "discount": "0.99",
+    "beta": "5",
+    "expectile": "0.85",
+    "policy_lr": "1e-05",
+    "value_lr": "2e-05",
+    "policy_update_period": "3",
+}
+_TABLE1_KEYS = (
+    "hidden",
+    "batch_size",
+    "epochs",
+    "steps_per_epoch",
+    "discount",
+    "beta",
+    "beta_convention",
+    "expectile",
+    "exp_adv_clip",
+    "policy_lr",
+    "value_lr",
+    "policy_update_period",
+    "target_tau",
+    "update_order",
+    "normalize_observations",
+    "reward_transform",
+    "threads",
+    "bf16",
+)
+
+
+@dataclass(frozen=True)
+class ResultCell:
+    """One cell of the results table: mean over seeds of one metric [mm] and its 95 % CI."""
+
+    controller: str
+    kind: str
+    metric: str
+    n_seeds: int
+    mean: float
+    ci95: float  # half-width; nan with one seed
+
+    @property
+    def lo(self) -> float:
+        return self.mean - (0.0 if math.isnan(self.ci95) else self.ci95)
+
+    @property
+    def hi(self) -> float:
+        return self.mean + (0.0 if math.isnan(self.ci95) else self.ci95)
+
+    def text(self) -> str:
+        return f"{self.mean:.3g}" if math.isnan(self.ci95) else f"{self.mean:.3g} ± {self.ci95:.2g}"
+
+
+def load_eval_rows(paths: Sequence[str | os.PathLike]) -> list[dict[str, Any]]:
+    """Rows of evaluation metric CSVs (:mod:`cdprl.evaluate`), metrics as floats."""
+    out = []
+    for p in paths:
+        for r in read_csv(p, required=("label", "seed", "kind", "trajectory", *METRICS)):
+            row: dict[str, Any] = dict(r)
+            row["seed"] = int(r["seed"])
+            for m in METRICS:
+                row[m] = float(r[m])
+            out.append(row)
+    if not out:
+        raise CdprlError("results table: no evaluation rows")
+    return out
+
+
+def _ci95(x: np.ndarray) -> float:
+    n = len(x)
+    if n < 2:
+        return float("nan")
+    return float(stats.t.ppf(0.975, n - 1) * x.std(ddof=1) / math.sqrt(n))
+
+
+def _order_key(label: str) -> tuple[int, str]:
+    return (_ORDER.index(label) if label in _ORDER else len(_ORDER), label)
+
+
+def results_table(rows: Sequence[dict[str, Any]], metrics: Sequence[str] = METRICS) -> list[ResultCell]:
+    """Cells (controller x kind x metric), controllers in paper order, kinds sorted."""
+    per: dict[tuple[str, str], dict[int, list[dict[str, Any]]]] = {}
+    for r in rows:
+        per.setdefault((r["label"], r["kind"]), {}).setdefault(r["seed"], []).append(r)
+    cells = []
+    for label, kind in sorted(per, key=lambda k: (_order_key(k[0]), k[1])):
+        seeds = per[(label, kind)]
+        for m in metrics:
+            x = np.array([np.mean([r[m] for r in seeds[s]]) for s in sorted(seeds)])
+            cells.append(ResultCell(label, kind, m, len(x), float(x.mean()), _ci95(x)))
+    return cells
+
+
+def write_results_table(
+    cells: Sequence[ResultCell], csv_path: str | os.PathLike, md_path: str | os.PathLike
+) -> None:
+    """Results table as long CSV (one row per cell) and Markdown (controller rows, kind x metric columns)."""
+    write_csv(
+        csv_path,
+        RESULT_COLUMNS,
+        [(c.controller, c.kind, c.metric, c.n_seeds, c.mean, c.ci95, c.lo, c.hi) for c in cells],
+    )
+    write_text_atomic(md_path, results_markdown(cells))
+
+
+def results_markdown(cells: Sequence[ResultCell]) -> str:
+    """The results table in Markdown: mean ± 95 % CI half-width [mm] over seeds (n in brackets)."""
+    kinds = sorted({c.kind for c in cells})
+    metrics = [m for m in METRICS if any(c.metric == m for c in cells)]
+    ctrls = sorted({c.controller for c in cells}, key=_order_key)
+    by = {(c.controller, c.kind, c.metric): c for c in cells}
+    cols = [f"{k} {m}" for k in kinds for m in metrics]
+    lines = [
+        "| controller | n | " + " | ".join(cols) + " |",
+        "|---|---|" + "---|" * len(cols),
+    ]
+    for ctl in ctrls:
+        vals = [by[(ctl, k, m)].text() if (ctl, k, m) in by else "" for k in kinds for m in metrics]
+        n = max((by[(ctl, k, m)].n_seeds for k in kinds for m in metrics if (ctl, k, m) in by), default=0)
+        lines.append(f"| {ctl} | {n} | " + " | ".join(vals) + " |")
+    return (
+        "Tracking error on the validation trajectories [mm]: mean ± 95 % CI half-width over seeds "
+        "(Student t; one seed: point value).\n\n" + "\n".join(lines) + "\n"
+    )
+
+
+# ---- Table 1 -------------------------------------------------------------------------------------------
+def _value_text(v: Any) -> str:
+    if isinstance(v, list):
+        return ",".join(_value_text(x) for x in v)
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if v is None:
+        return "none"
+    return str(v).lower() if isinstance(v, bool) else str(v)
+
+
+def table1(sidecars: Sequence[str | os.PathLike]) -> list[tuple[str, str, str]]:
+    """(parameter, value, paper) rows of the IQL configuration recorded in the policy sidecars.
+
+    Values that differ between sidecars are listed as ``a / b``; ``seed`` lists the seeds used.
+    """
+    configs = []
+    for p in sidecars:
+        try:
+            configs.append(json.loads(Path(p).read_text())["config"])
+        except (OSError, ValueError, KeyError) as exc:
+            raise CdprlError(f"{p}: not a policy sidecar with a 'config' ({exc})") from None
+    if not configs:
+        raise CdprlError("table 1: no policy sidecars")
+    rows = []
+    keys = [k for k in _TABLE1_KEYS if any(k in c for c in configs)]
+    keys += sorted({k for c in configs for k in c} - set(keys) - {"seed", "preset"})
+    for k in ["preset", *keys]:
+        vals = sorted({_value_text(c.get(k)) for c in configs})
+        rows.append((k, " / ".join(vals), PAPER_TABLE1.get(k, "")))
+    seeds = sorted({int(c["seed"]) for c in configs if "seed" in c})
+    rows.append(("seeds", ",".join(str(s) for s in seeds), ""))
+    return rows
+
+
+def write_table1(
+    rows: Sequence[tuple[str, str, str]], csv_path: str | os.PathLike, md_path: str | os.PathLike
+) -> None:
+    """Table 1 as CSV and Markdown."""
+    write_csv(csv_path, TABLE1_COLUMNS, rows)
+    lines = ["| parameter | value used | paper (Table 1 / §3.5, simulation) |", "|---|---|---|"]
+    lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
+    write_text_atomic(
+        md_path, "Table 1. IQL parameters used (from the policy sidecars).\n\n" + "\n".join(lines) + "\n"
+    )
+
+
+# ---- claims --------------------------------------------------------------------------------------------
+@dataclass
+class Claim:
+    """A claim of the paper with the checks it was evaluated by."""
+
+    name: str
+    statement: str
+    criteria: list[str]
+    checks: list[tuple[str, bool, str]] = field(default_factory=list)  # (check, passed, numbers)
+    missing: list[str] = field(default_factory=list)
+
+    @property
+    def verdict(self) -> str:
+        if self.missing:
+            return "NOT EVALUATED"
+        return "REPRODUCED" if all(ok for _, ok, _ in self.checks) else "NOT REPRODUCED"
+
+
+def claim_c1(cells: Sequence[ResultCell], close_frac: float = 0.2, metric: str = "rms_mm") -> Claim:
+    """C1 (Fig. 8): specialists beat open loop on their own trajectory type and are worse on the other;
+    the combined policy is close to both specialists.
+
+    Criteria, on ``metric`` (mean over seeds, 95 % CI):
+    (a) specialist P on its kind K: CI upper bound < open-loop lower bound on K (intervals disjoint);
+    (b) specialist P on the other kind K': mean > mean of the specialist of K' (worse than the right policy);
+    (c) combined on each kind K: mean <= (1 + close_frac) x mean of the specialist of K.
+    """
+    by = {(c.controller, c.kind): c for c in cells if c.metric == metric}
+    claim = Claim(
+        "C1",
+        "each specialist policy beats open loop on its own trajectory type and is worse on the other; "
+        "the combined policy is close to both specialists (paper §3.5, Fig. 8)",
+        [
+            f"(a) specialist on its own kind: 95 % CI of {metric} entirely below open loop's",
+            f"(b) specialist on the other kind: mean {metric} above the other specialist's",
+            f"(c) combined on each kind: mean {metric} at most {100 * close_frac:.0f} % above"
+            " that kind's specialist's",
+        ],
+    )
+    specialists = {"linear": "linear", "circular": "circular"}
+    need = [(p, k) for p in (*specialists, "combined", "open_loop") for k in specialists.values()]
+    claim.missing = [f"{p} on {k}" for p, k in need if (p, k) not in by]
+    if claim.missing:
+        return claim
+    for p, k in specialists.items():
+        s, ol = by[(p, k)], by[("open_loop", k)]
+        ok = s.hi < ol.lo
+        red = 100 * (1 - s.mean / ol.mean)
+        claim.checks.append(
+            (f"(a) {p} policy on {k}", ok, f"{s.text()} vs open loop {ol.text()} mm (reduction {red:.1f} %)")
+        )
+    for p, k in specialists.items():
+        other = "circular" if k == "linear" else "linear"
+        s, right = by[(p, other)], by[(other, other)]
+        ol = by[("open_loop", other)]
+        claim.checks.append(
+            (
+                f"(b) {p} policy on {other}",
+                s.mean > right.mean,
+                f"{s.text()} vs {other} policy {right.text()} mm (open loop {ol.text()} mm)",
+            )
+        )
+    for k in specialists.values():
+        c, s = by[("combined", k)], by[(k, k)]
+        rel = c.mean / s.mean - 1
+        claim.checks.append(
+            (
+                f"(c) combined policy on {k}",
+                rel <= close_frac,
+                f"{c.text()} vs {k} policy {s.text()} mm ({100 * rel:+.1f} %)",
+            )
+        )
+    return claim
+
+
+def write_summary(
+    path: str | os.PathLike,
+    cells: Sequence[ResultCell],
+    claims: Sequence[Claim],
+    context: dict[str, Any] | None = None,
+) -> None:
+    """``summary.md``: the claims with verdicts, criteria and numbers, then the results table."""
+    ctx = context or {}
+    out = ["# cdprl results summary", ""]
+    if ctx:
+        out += [f"- {k}: {v}" for k, v in sorted(ctx.items())] + [""]
+    for c in claims:
+        out += [f"## Claim {c.name}: **{c.verdict}**", "", f"Claim: {c.statement}.", "", "Criteria:", ""]
+        out += [f"- {x}" for x in c.criteria] + [""]
+        if c.missing:
+            out += ["Not evaluated: missing " + ", ".join(c.missing) + ".", ""]
+        else:
+            out += ["| check | result | numbers (mean ± 95 % CI over seeds) |", "|---|---|---|"]
+            out += [f"| {n} | {'pass' if ok else 'FAIL'} | {d} |" for n, ok, d in c.checks]
+            out.append("")
+            failed = [n for n, ok, _ in c.checks if not ok]
+            if failed:
+                out += ["Failed checks: " + "; ".join(failed) + ".", ""]
+    out += ["## Results table", "", results_markdown(cells)]
+    write_text_atomic(path, "\n".join(out))

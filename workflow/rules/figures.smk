@@ -1,0 +1,120 @@
+# Stage "figures": Fig. 8a/8b (policies' actions and errors), Fig. 9 (predicted return), the results table,
+# Table 1, the claims summary and the run index. Each figure's data CSV is written beside its PNG/PDF.
+
+
+rule fig8_policies:
+    input:
+        series=fig8_series(),
+        metrics=fig8_metrics(),
+        src=SRC_FILES,
+    output:
+        png=report(
+            f"{OUT}/figures/{{fig8}}.png",
+            caption="../report/fig8_policies.rst",
+            category="Simulation",
+            labels={"figure": "{fig8}"},
+        ),
+        pdf=f"{OUT}/figures/{{fig8}}.pdf",
+        data=f"{OUT}/figures/{{fig8}}.csv",
+        prov=f"{OUT}/figures/{{fig8}}.prov.json",
+    log:
+        f"{OUT}/logs/figures/{{fig8}}.log",
+    benchmark:
+        f"{OUT}/benchmarks/figures/{{fig8}}.tsv"
+    wildcard_constraints:
+        fig8="fig8a_linear|fig8b_circular",
+    conda:
+        CONDA_ENV
+    params:
+        dpi=config["figures"]["dpi"],
+        out=lambda wc, output: output.png[: -len(".png")],
+    shell:
+        "cdprl figures {wildcards.fig8} --inputs {input.series} --data {output.data} --out {params.out}"
+        " --dpi {params.dpi} --prov {output.prov} > {log} 2>&1"
+
+
+rule fig9_returns:
+    input:
+        logs=training_logs(),
+        src=SRC_FILES,
+    output:
+        png=report(
+            f"{OUT}/figures/fig9_returns.png",
+            caption="../report/fig9_returns.rst",
+            category="Training",
+        ),
+        pdf=f"{OUT}/figures/fig9_returns.pdf",
+        data=f"{OUT}/figures/fig9_returns.csv",
+        prov=f"{OUT}/figures/fig9_returns.prov.json",
+    log:
+        f"{OUT}/logs/figures/fig9_returns.log",
+    benchmark:
+        f"{OUT}/benchmarks/figures/fig9_returns.tsv"
+    conda:
+        CONDA_ENV
+    params:
+        dpi=config["figures"]["dpi"],
+        out=lambda wc, output: output.png[: -len(".png")],
+    shell:
+        "cdprl figures fig9_returns --inputs {input.logs} --data {output.data} --out {params.out}"
+        " --dpi {params.dpi} --prov {output.prov} > {log} 2>&1"
+
+
+rule tables:
+    input:
+        evals=evaluate_targets(),
+        sidecars=policy_sidecars(),
+        src=SRC_FILES,
+    output:
+        results=f"{OUT}/tables/results_table.csv",
+        results_md=report(
+            f"{OUT}/tables/results_table.md",
+            caption="../report/results_table.rst",
+            category="Tables",
+        ),
+        table1=f"{OUT}/tables/table1_iql.csv",
+        table1_md=report(
+            f"{OUT}/tables/table1_iql.md",
+            caption="../report/table1_iql.rst",
+            category="Tables",
+        ),
+        summary=report(
+            f"{OUT}/summary.md",
+            caption="../report/summary.rst",
+            category="Summary",
+        ),
+        prov=f"{OUT}/tables/tables.prov.json",
+    log:
+        f"{OUT}/logs/figures/tables.log",
+    benchmark:
+        f"{OUT}/benchmarks/figures/tables.tsv"
+    conda:
+        CONDA_ENV
+    params:
+        close_frac=config["figures"]["c1_close_frac"],
+        context=summary_context(),
+        outdir=lambda wc, output: os.path.dirname(output.results),
+    shell:
+        "cdprl figures tables --eval {input.evals} --sidecars {input.sidecars} --outdir {params.outdir}"
+        " --summary {output.summary} --close-frac {params.close_frac} --context {params.context:q}"
+        " --prov {output.prov} > {log} 2>&1"
+
+
+rule runs_index:
+    input:
+        evals=evaluate_targets(),
+        sidecars=policy_sidecars(),
+        logs=training_logs(),
+        src=SRC_FILES,
+    output:
+        runs=f"{OUT}/runs.csv",
+    log:
+        f"{OUT}/logs/figures/runs_index.log",
+    benchmark:
+        f"{OUT}/benchmarks/figures/runs_index.tsv"
+    conda:
+        CONDA_ENV
+    params:
+        outdir=lambda wc, output: os.path.dirname(output.runs),
+    shell:
+        "cdprl runs index --outdir {params.outdir} --out {output.runs} > {log} 2>&1"
