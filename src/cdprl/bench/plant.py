@@ -1,0 +1,114 @@
+"""``cdprl bench plant``: plant speed (real-time factor) and the test line's open-loop errors.
+
+Config: config/config.yaml (robot, reality gap on).  Episode: the test line (5 s move + 1 s hold) open loop,
+2 ms dynamics, 10 ms command chunks (= action cycle).  RTF = simulated s per wall s (higher is faster),
+best of ``REPEATS`` runs, one process, Exudyn single-threaded.
+
+* ``rtf_elastic``: :func:`cdprl.rollout.rollout` (the fast path :meth:`ElasticPlant.run`: one solver call
+  per episode, Python only at chunk boundaries);
+* ``rtf_elastic_chunked``: the same episode through :class:`cdprl.sim.CdprEnv` with zero actions
+  (:meth:`ElasticPlant.advance`: one ``SolveSteps`` call per chunk, what a gymnasium agent sees);
+* ``rtf_flexible``: :class:`cdprl.ancf.FlexiblePlant`, 4 ANCF elements per cable, same episode;
+* ``rtf_bare_solver``: the elastic model with constant commands, one ``SolveSteps`` call, no Python in the
+  loop (the ceiling for this model and these solver settings);
+* ``*_end_error_mm``: |p - p_ref| at the test line's end (after the hold), open loop / tension form;
+* ``gap_table``: open-loop end error with each reality gap switched off alone (``none``: all gaps on,
+  ``all``: the nominal plant).
+"""
+
+from __future__ import annotations
+
+import time
+from functools import partial
+from typing import Any
+
+import numpy as np
+
+from cdprl.ancf import FlexiblePlant
+from cdprl.collect import plant_truth
+from cdprl.config import load_config
+from cdprl.control import Controller
+from cdprl.plant import ElasticPlant
+from cdprl.reality import GAPS, true_model
+from cdprl.robot import load_robot
+from cdprl.rollout import Timing, rollout
+from cdprl.sim import CdprEnv
+from cdprl.trajectory import trajectory_sets
+
+CONFIG = "config/config.yaml"
+TIMING = Timing(0.002, 0.01, 0.01)
+REPEATS = 3
+
+
+def _best(fn: Any, repeats: int = REPEATS) -> tuple[float, Any]:
+    best, out = np.inf, None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def _end_error_mm(ep: Any) -> float:
+    return float(1e3 * np.linalg.norm(ep.p[-1] - ep.p_ref[-1]))
+
+
+def run() -> dict[str, Any]:
+    cfg = load_config(CONFIG)
+    robot = load_robot(cfg["robot"])
+    truth = plant_truth(cfg, robot)
+    traj = trajectory_sets(cfg, robot)["test_line"]
+    sim_s = traj.duration
+    ol = Controller(robot, "open_loop")
+
+    def episode(true: Any = truth, ctrl: Controller = ol, **kw: Any) -> Any:
+        return rollout(robot, true, traj, ctrl, None, TIMING, np.random.default_rng(0), **kw)
+
+    w_el, ep_el = _best(episode)
+
+    def chunked() -> np.ndarray:
+        env = CdprEnv(cfg, "linear", timing=TIMING)
+        env.reset(seed=0, options={"trajectory": "test_line"})
+        done, info = False, {}
+        while not done:
+            _, _, term, trunc, info = env.step(np.zeros(3))
+            done = term or trunc
+        return info["p"]
+
+    w_ch, p_ch = _best(chunked)
+    w_fl, ep_fl = _best(lambda: episode(plant_cls=partial(FlexiblePlant, n_elements=4)), 1)
+
+    n_bare = int(round(sim_s / TIMING.dt_dynamics))
+
+    def bare() -> None:
+        start = ol.commands(traj.start_pose)[0]
+        p = ElasticPlant(robot, truth, TIMING.dt_dynamics, start, np.random.default_rng(0))
+        p._chunk_start(start, sim_s)
+        t0 = time.perf_counter()
+        p._solve(sim_s, n_bare)
+        return time.perf_counter() - t0
+
+    w_bare = min(bare() for _ in range(REPEATS))
+
+    gap_table = {"none": _end_error_mm(ep_el)}
+    for gap in GAPS:
+        gap_table[gap] = _end_error_mm(episode(true_model(robot, switch_off=(gap,))))
+    gap_table["all"] = _end_error_mm(episode(true_model(robot, enabled=False)))
+    ep_tf = episode(ctrl=Controller(robot, "open_loop_tension"))
+    n_steps = n_bare
+    return {
+        "config": CONFIG,
+        "episode": f"test_line {sim_s:g} s, dt {TIMING.dt_dynamics} s, chunk {TIMING.chunk} s, open loop",
+        "rtf_elastic": sim_s / w_el,
+        "rtf_elastic_chunked": sim_s / w_ch,
+        "rtf_flexible": sim_s / w_fl,
+        "rtf_bare_solver": sim_s / w_bare,
+        "us_per_step_elastic": 1e6 * w_el / n_steps,
+        "us_per_step_bare_solver": 1e6 * w_bare / n_steps,
+        "us_per_step_flexible": 1e6 * w_fl / n_steps,
+        "chunked_vs_run_end_diff_mm": float(1e3 * np.linalg.norm(p_ch - ep_el.p[-1])),
+        "flexible_vs_elastic_end_diff_mm": float(1e3 * np.linalg.norm(ep_fl.p[-1] - ep_el.p[-1])),
+        "openloop_test_line_end_error_mm": _end_error_mm(ep_el),
+        "tensionform_test_line_end_error_mm": _end_error_mm(ep_tf),
+        "gap_table": gap_table,
+    }
