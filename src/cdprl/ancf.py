@@ -44,7 +44,7 @@ from exudyn.itemInterface import (
 )
 
 from cdprl.kinematics import rotation_matrix
-from cdprl.plant import ElasticPlant
+from cdprl.plant import ElasticPlant, PlantState
 from cdprl.reality import TrueModel
 from cdprl.robot import Robot
 
@@ -143,12 +143,12 @@ class FlexiblePlant(ElasticPlant):
         return s
 
     # ---------------------------------------------------------------- stepping
-    def _chunk_start(self, enc_cmd_end: np.ndarray, duration: float) -> None:
+    def _chunk_start(self, enc_cmd_end: np.ndarray, duration: float, now: PlantState | None = None) -> None:
         """Ramp the (kinematic) winch command to ``enc_cmd_end`` over ``duration`` s; pulley path update."""
         self._cmd_prev = self.cmd
         target = self.winch_from_commands(np.asarray(enc_cmd_end, float))
         if self.true.pulley_radius > 0.0:
-            _, pulley = self._paths(self._pose())
+            _, pulley = self._paths(self._pose() if now is None else now.pose)
             self.l_ref = self.l0_home - pulley
         self._u_start, self._u_target = self.cmd.copy(), target
         self._t_chunk, self._len_chunk = self.t, duration

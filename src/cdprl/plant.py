@@ -182,6 +182,8 @@ class ElasticPlant:
 
         self._add_cables(mbs, o_ground, m_ground, pose0, u0, f0)
         mbs.Assemble()
+        # ODE2 indices of the winch coordinates: one GetODE2Coordinates call reads all of them
+        self._i_winch = np.array([mbs.systemData.GetNodeLTGODE2(n)[0] for n in self.n_winch], dtype=int)
 
         s = self._settings()
         self.sc, self.mbs, self.settings = sc, mbs, s
@@ -262,15 +264,18 @@ class ElasticPlant:
         return s
 
     # ---------------------------------------------------------------- stepping
-    def _chunk_start(self, enc_cmd_end: np.ndarray, duration: float) -> None:
-        """At a chunk boundary: PI update of the drives; ramp the commands to ``enc_cmd_end``."""
+    def _chunk_start(self, enc_cmd_end: np.ndarray, duration: float, now: PlantState | None = None) -> None:
+        """At a chunk boundary: PI update of the drives; ramp the commands to ``enc_cmd_end``.
+
+        ``now``: the state at this instant if already read (saves re-reading the winches and the pose).
+        """
         mbs = self.mbs
         if self.t > 0.0:
             # PI velocity loop of the drive, integral updated once per chunk:
             # dI = K_vel / T_i * int(v_cmd - v)
             # with v_cmd = K_v (c - u) (+ dc/dt with feed-forward); holds the static load without
             # removing the position loop's following error v / K_v when feed-forward is off.
-            u = self._winch()
+            u = self._winch() if now is None else now.winch
             dv = self.k_pos * (self.cmd - u) * self._last_chunk - (u - self._u_prev)
             if not self.true.servo_lag:
                 dv += self.cmd - self._cmd_prev
@@ -279,14 +284,14 @@ class ElasticPlant:
                 mbs.SetLoadParameter(self.l_hold[i], "load", float(self.hold[i]))
             self._u_prev = u  # one sensor read serves both uses (same state)
         else:
-            self._u_prev = self._winch()
+            self._u_prev = self._winch() if now is None else now.winch
         self._cmd_prev = self.cmd
         target = self.winch_from_commands(np.asarray(enc_cmd_end, float))
         vel = (target - self.cmd) / duration
         for i in range(self.m):
             mbs.SetObjectParameter(self.o_cmd[i], "offset", float(vel[i]))
         if self.true.pulley_radius > 0.0:
-            _, pulley = self._paths(self._pose())
+            _, pulley = self._paths(self._pose() if now is None else now.pose)
             for i in range(self.m):
                 mbs.SetObjectParameter(self.o_cable[i], "referenceLength", float(self.l0_home[i] - pulley[i]))
         self.cmd = target
@@ -344,7 +349,8 @@ class ElasticPlant:
             k = j // spc
             try:
                 self.t = round(t0 + k * chunk, 12)
-                self._chunk_start(on_chunk(k, self.state()), chunk)
+                now = self.state()
+                self._chunk_start(on_chunk(k, now), chunk, now)
             except BaseException as exc:
                 self._error = exc
                 return False
@@ -378,9 +384,8 @@ class ElasticPlant:
         return np.concatenate([pos, euler_xyz_from_matrix(R)])
 
     def _winch(self) -> np.ndarray:
-        return np.array(
-            [self.mbs.GetNodeOutput(n, exu.OutputVariableType.Coordinates) for n in self.n_winch], dtype=float
-        ).reshape(-1)
+        """Paid-out lengths u [m] (winch coordinates; reference 0, so coordinates = values)."""
+        return np.asarray(self.mbs.systemData.GetODE2Coordinates(), dtype=float)[self._i_winch]
 
     def _tensions(self) -> np.ndarray:
         """True cable tensions [N] (axial spring force of each rope)."""
