@@ -9,7 +9,7 @@ export PATH := $(CURDIR)/$(BIN):$(PATH)
 CORES ?= 2
 CONFIG ?= config/config.yaml
 
-.PHONY: env reproduce quick ci-run test lint format bench clean
+.PHONY: env reproduce quick ci-run test lint format bench bless clean
 
 env: $(STAMP)
 
@@ -43,6 +43,14 @@ format: env
 
 bench: env
 	$(BIN)/cdprl bench all --json
+
+# Regenerate the CI figure baselines (tests/baseline/ci) after an intended change: run the CI profile into a
+# fresh temporary outdir, then copy its figure/table data files and PNGs plus versions.json. Review the git
+# diff of tests/baseline/ before committing it.
+bless: env
+	@out=$$(mktemp -d); \
+	$(BIN)/snakemake --cores $(CORES) --configfile config/ci.yaml --config outdir=$$out/ci -q && \
+	$(BIN)/python -m cdprl.figures.baseline bless $$out/ci && echo "ran in $$out/ci"
 
 clean:
 	rm -rf results .snakemake

@@ -1,0 +1,61 @@
+"""CI figure match: the CI profile end to end into a temporary outdir, then every figure/table data file
+compared numerically (rtol 1e-6) and every PNG by RMS (tol 2) against tests/baseline/ci.
+
+Regenerate the baselines after an intended change with ``make bless`` (runs the CI profile into a
+temporary outdir and calls ``python -m cdprl.figures.baseline bless``). Diff images are written to the
+test's temporary folder; a failure names them. ``CDPRL_FIGMATCH_EXTRA_CONFIG=path.yaml`` merges one more
+config file over config/ci.yaml (used to show that a 1 % hyperparameter change is caught).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from cdprl.figures.baseline import BASELINE, check
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+
+
+@pytest.fixture(scope="module")
+def ci_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("figmatch") / "ci"
+    cmd = [str(BIN / "snakemake"), "--cores", "2", "-q", "--configfile", "config/ci.yaml"]
+    extra = os.environ.get("CDPRL_FIGMATCH_EXTRA_CONFIG")
+    if extra:
+        cmd.append(extra)
+    cmd += ["--config", f"outdir={out}"]
+    res = subprocess.run(
+        cmd, cwd=ROOT, capture_output=True, text=True, timeout=1200, stdin=subprocess.DEVNULL
+    )
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    return out
+
+
+@pytest.mark.slow
+def test_figures_match_baseline(ci_run, tmp_path):
+    diff_dir = tmp_path / "figure-diffs"
+    rep = check(ci_run, ROOT / BASELINE, diff_dir)
+    for note in rep.notes:
+        print(note)
+    assert rep.compared > 0
+    assert rep.ok, (
+        f"{len(rep.failures)} figure mismatch(es) against {BASELINE} (diff images in {diff_dir}; "
+        "bless intended changes with `make bless`):\n" + "\n".join(rep.failures)
+    )
+
+
+@pytest.mark.slow
+def test_summary_and_runs_index(ci_run):
+    summary = (ci_run / "summary.md").read_text()
+    assert "## Claim C1: **" in summary
+    assert any(v in summary for v in ("REPRODUCED", "NOT REPRODUCED"))
+    runs = (ci_run / "runs.csv").read_text().splitlines()
+    assert runs[0].startswith("run,type,label,seed")
+    assert any(r.startswith("train/combined/seed1,") for r in runs)
+    assert any(r.startswith("eval/open_loop,") for r in runs)
