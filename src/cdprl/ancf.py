@@ -94,6 +94,7 @@ class FlexiblePlant(ElasticPlant):
         self._u_start, self._u_target = self._u.copy(), self._u.copy()
         self._t_chunk, self._len_chunk, self._t_last = 0.0, 1.0, 0.0
         l0 = self.l_ref + self._u
+        self._set: list[tuple[float, float]] = [(np.nan, np.nan)] * r.n_cables  # last (eps0, EA'/EA) set
         for i in range(r.n_cables):
             a, b = tm.base_anchors[i], ends[i]
             d = (b - a) / self.span[i]
@@ -161,6 +162,9 @@ class FlexiblePlant(ElasticPlant):
         for i, elems in enumerate(self.o_elems):
             scale = float(self.span[i] / l0[i])
             eps0 = float(l0[i] / self.span[i] - 1.0 + da / ea * l0_dot[i] / self.span[i])
+            if self._set[i] == (eps0, scale):  # unchanged (holding): skip 3 calls per element
+                continue
+            self._set[i] = (eps0, scale)
             for o in elems:
                 mbs.SetObjectParameter(o, "referenceAxialStrain", eps0)
                 mbs.SetObjectParameter(o, "axialStiffness", ea * scale)
