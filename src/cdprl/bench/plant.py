@@ -2,7 +2,8 @@
 
 Config: config/config.yaml (robot, reality gap on).  Episode: the test line (5 s move + 1 s hold) open loop,
 2 ms dynamics, 10 ms command chunks (= action cycle).  RTF = simulated s per wall s (higher is faster),
-best of ``REPEATS`` runs, one process, Exudyn single-threaded.
+best of ``REPEATS`` runs, one process, Exudyn single-threaded.  ``cpu_rtf_*``: the same with process CPU
+time (less sensitive to other processes on the machine; ``load_average_1min`` is reported alongside).
 
 * ``rtf_elastic``: :func:`cdprl.rollout.rollout` (the fast path :meth:`ElasticPlant.run`: one solver call
   per episode, Python only at chunk boundaries);
@@ -18,6 +19,7 @@ best of ``REPEATS`` runs, one process, Exudyn single-threaded.
 
 from __future__ import annotations
 
+import os
 import time
 from functools import partial
 from typing import Any
@@ -40,12 +42,18 @@ TIMING = Timing(0.002, 0.01, 0.01)
 REPEATS = 3
 
 
-def _best(fn: Any, repeats: int = REPEATS) -> tuple[float, Any]:
-    best, out = np.inf, None
+CPU: dict[str, float] = {}  # best process CPU time per measurement [s] (robust to other processes)
+
+
+def _best(fn: Any, repeats: int = REPEATS, key: str = "") -> tuple[float, Any]:
+    best, best_cpu, out = np.inf, np.inf, None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
         best = min(best, time.perf_counter() - t0)
+        best_cpu = min(best_cpu, time.process_time() - c0)
+    if key:
+        CPU[key] = best_cpu
     return best, out
 
 
@@ -64,7 +72,7 @@ def run() -> dict[str, Any]:
     def episode(true: Any = truth, ctrl: Controller = ol, **kw: Any) -> Any:
         return rollout(robot, true, traj, ctrl, None, TIMING, np.random.default_rng(0), **kw)
 
-    w_el, ep_el = _best(episode)
+    w_el, ep_el = _best(episode, key="elastic")
 
     def chunked() -> np.ndarray:
         env = CdprEnv(cfg, "linear", timing=TIMING)
@@ -75,8 +83,8 @@ def run() -> dict[str, Any]:
             done = term or trunc
         return info["p"]
 
-    w_ch, p_ch = _best(chunked)
-    w_fl, ep_fl = _best(lambda: episode(plant_cls=partial(FlexiblePlant, n_elements=4)), 1)
+    w_ch, p_ch = _best(chunked, key="elastic_chunked")
+    w_fl, ep_fl = _best(lambda: episode(plant_cls=partial(FlexiblePlant, n_elements=4)), 1, "flexible")
 
     n_bare = int(round(sim_s / TIMING.dt_dynamics))
 
@@ -84,11 +92,13 @@ def run() -> dict[str, Any]:
         start = ol.commands(traj.start_pose)[0]
         p = ElasticPlant(robot, truth, TIMING.dt_dynamics, start, np.random.default_rng(0))
         p._chunk_start(start, sim_s)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         p._solve(sim_s, n_bare)
-        return time.perf_counter() - t0
+        return time.perf_counter() - t0, time.process_time() - c0
 
-    w_bare = min(bare() for _ in range(REPEATS))
+    bares = [bare() for _ in range(REPEATS)]
+    w_bare = min(b[0] for b in bares)
+    CPU["bare_solver"] = min(b[1] for b in bares)
 
     gap_table = {"none": _end_error_mm(ep_el)}
     for gap in GAPS:
@@ -103,6 +113,8 @@ def run() -> dict[str, Any]:
         "rtf_elastic_chunked": sim_s / w_ch,
         "rtf_flexible": sim_s / w_fl,
         "rtf_bare_solver": sim_s / w_bare,
+        **{f"cpu_rtf_{k}": sim_s / v for k, v in CPU.items()},
+        "load_average_1min": os.getloadavg()[0],
         "us_per_step_elastic": 1e6 * w_el / n_steps,
         "us_per_step_bare_solver": 1e6 * w_bare / n_steps,
         "us_per_step_flexible": 1e6 * w_fl / n_steps,
