@@ -195,3 +195,17 @@ def test_baseline_check_catches_small_change(outdir, tmp_path):
         csv.writer(f, lineterminator="\n").writerows(rows)
     rep = check(run, base, tmp_path / "d1")
     assert not rep.ok and "fig8a_linear.csv: line 4 column err_z_mm" in rep.failures[0]
+
+
+def test_ablation_comparison(outdir, tmp_path):
+    tables = []
+    for run in ("base", "abl"):
+        cells = results_table(load_eval_rows(sorted((outdir / "sim/eval").glob("*.csv"))))
+        (tmp_path / run / "tables").mkdir(parents=True)
+        tables.append(tmp_path / run / "tables" / "results_table.csv")
+        write_results_table(cells, tables[-1], tmp_path / run / "tables" / "results_table.md")
+    build("ablations", tables, tmp_path / "abl.csv")
+    rows = list(csv.DictReader(open(tmp_path / "abl.csv")))
+    assert {r["run"] for r in rows} == {"base", "abl"} and {r["metric"] for r in rows} == {"rms_mm"}
+    assert len(rows) == 2 * 5 * 2  # runs x controllers x kinds
+    render("ablations", tmp_path / "abl.csv", tmp_path / "abl", dpi=40)

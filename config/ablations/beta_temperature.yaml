@@ -5,6 +5,9 @@
 # The new outdir starts empty, so collection runs again there (same seeds -> same datasets); only the
 # training, evaluation and figures differ from the base run.
 # Compare: cdprl runs diff results/quick results/ablations/beta_temperature
+# Side-by-side figure of the base run and the ablations (after running them):
+#   cdprl figures ablations --inputs results/quick/tables/results_table.csv \
+#     results/ablations/*/tables/results_table.csv --data results/ablations/ablations.csv --out results/ablations/ablations
 outdir: results/ablations/beta_temperature
 iql:
   sim:

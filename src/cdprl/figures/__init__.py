@@ -24,12 +24,14 @@ FIGURES: dict[str, str] = {
     "fig8a_linear": "cdprl.figures.fig8_policies",
     "fig8b_circular": "cdprl.figures.fig8_policies",
     "fig9_returns": "cdprl.figures.fig9_returns",
+    "ablations": "cdprl.figures.ablations",
 }
 # figures whose data file is built from result files by ``module.build(inputs, data, **options)``
 BUILD_OPTIONS: dict[str, dict[str, str]] = {
     "fig8a_linear": {"kind": "linear"},
     "fig8b_circular": {"kind": "circular"},
     "fig9_returns": {},
+    "ablations": {},
 }
 
 
