@@ -15,8 +15,10 @@ By hand::
 
 from __future__ import annotations
 
+import ctypes
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import tempfile
@@ -46,6 +48,14 @@ def missing_programs() -> list[str]:
     """The programs of :data:`REQUIRED_PROGRAMS` that are not on PATH (or in /usr/sbin)."""
     path = os.environ.get("PATH", "") + os.pathsep + "/usr/sbin" + os.pathsep + "/usr/bin"
     return [p for p in REQUIRED_PROGRAMS if shutil.which(p, path=path) is None]
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM when the process that started us dies (even by SIGKILL)."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
 
 
 def free_port() -> int:
@@ -110,6 +120,7 @@ class LocalSlurm:
             stdin=subprocess.DEVNULL,
             env=self.env(),
             start_new_session=True,
+            preexec_fn=_die_with_parent,  # no daemon outlives a killed test run
         )
         fh.close()
         self.procs.append((name, proc))
