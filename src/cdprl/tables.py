@@ -300,6 +300,27 @@ def claim_c1(cells: Sequence[ResultCell], close_frac: float = 0.2, metric: str =
     return claim
 
 
+def _versus_open_loop(cells: Sequence[ResultCell], metric: str = "rms_mm") -> list[str]:
+    """Markdown lines: every non-baseline controller against open loop on each kind (better / worse)."""
+    by = {(c.controller, c.kind): c for c in cells if c.metric == metric}
+    lines = [
+        f"## Against open loop ({metric})",
+        "",
+        "| controller | kind | controller [mm] | open loop [mm] | change | verdict |",
+        "|---|---|---|---|---|---|",
+    ]
+    n = 0
+    for (ctl, kind), c in by.items():
+        ol = by.get(("open_loop", kind))
+        if ctl in BASELINES or ol is None:
+            continue
+        change = 100 * (c.mean / ol.mean - 1)
+        verdict = "better" if c.hi < ol.lo else "worse" if c.lo > ol.hi else "not distinguishable"
+        lines.append(f"| {ctl} | {kind} | {c.text()} | {ol.text()} | {change:+.1f} % | {verdict} |")
+        n += 1
+    return [*lines, ""] if n else []
+
+
 def write_summary(
     path: str | os.PathLike,
     cells: Sequence[ResultCell],
@@ -323,5 +344,6 @@ def write_summary(
             failed = [n for n, ok, _ in c.checks if not ok]
             if failed:
                 out += ["Failed checks: " + "; ".join(failed) + ".", ""]
+    out += _versus_open_loop(cells)
     out += ["## Results table", "", results_markdown(cells)]
     write_text_atomic(path, "\n".join(out))
