@@ -114,8 +114,8 @@ collect:
     shards: 1
 
 iql:
-  epochs: 20
-  steps_per_epoch: 100
+  epochs: 10
+  steps_per_epoch: 500
   batch_size: 512
   hidden: [256, 256]
   torch_threads: 1
@@ -124,8 +124,11 @@ iql:
     circular: [circular]
     combined: [linear, circular]
   sim:                          # §3.5 (preset "sim"); IQLConfig field names
-    policy_lr: 1.0e-5
-    value_lr: 2.0e-5            # Q and V
+    # QUICK-SCALE DEVIATION: the paper's lrs (policy 1e-5, value 2e-5) barely move the networks in the
+    # 5k steps of this profile (measured: policies worse than open loop); 3e-4 (the IQL paper's / JAX
+    # default) makes the small run informative. config/config.yaml keeps the paper's values.
+    policy_lr: 3.0e-4
+    value_lr: 3.0e-4            # Q and V
     policy_update_period: 3     # "policy weights update delayed by three cycles"
     discount: 0.99
     beta: 5.0

@@ -1,4 +1,5 @@
 # Stage "train": IQL on the simulation datasets, one job per (policy, seed) (paper §3.5, Table 1).
+# A rerun starts afresh: stale checkpoints of an earlier run (not declared outputs) are removed first.
 
 
 rule train_sim:
@@ -23,5 +24,6 @@ rule train_sim:
         sets=lambda wc: iql_sets("sim", int(wc.seed)),
         outdir=lambda wc, output: os.path.dirname(output.policy),
     shell:
+        "rm -rf {params.outdir}/checkpoint.json {params.outdir}/checkpoints && "
         "cdprl train --dataset {input.dataset} --preset sim --out {params.outdir} {params.sets} "
         "--no-progress > {log} 2>&1"
