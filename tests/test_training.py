@@ -184,3 +184,17 @@ def test_parse_overrides_types():
         parse_overrides(["reward_transform=1"])
     with pytest.raises(CdprlError, match="true/false"):
         parse_overrides(["bf16=maybe"])
+
+
+def test_constant_features_are_centred_not_amplified(tmp_path):
+    """A feature constant in the data (std 0) gets scale 1, not 1/eps; others get std + eps."""
+    arrays, infos, attrs = synthetic_dataset(n_episodes=3, steps=20)
+    for key in ("observations", "next_observations"):
+        arrays[key][:, 5] = 2.5  # e.g. the z of an in-plane reference
+    p = tmp_path / "const.h5"
+    write_dataset(p, arrays, infos, attrs)
+    cfg = preset("sim")
+    data = Data(read_dataset(p), cfg)
+    assert data.obs_std[5].item() == 1.0
+    std = np.asarray(arrays["observations"], dtype=np.float64).std(0, ddof=1)  # torch: unbiased
+    np.testing.assert_allclose(data.obs_std[6].item(), std[6] + cfg.obs_norm_eps, rtol=1e-6)

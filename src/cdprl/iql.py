@@ -60,7 +60,7 @@ class IQLConfig:
     epochs: int = 300
     steps_per_epoch: int = 600
     # data
-    normalize_observations: bool = True  # mean/std of the dataset observations, std + eps
+    normalize_observations: bool = True  # mean/std of the dataset observations, std + eps (1 if std < eps)
     obs_norm_eps: float = 1e-3
     reward_scale: float = 1.0  # applied at training time on top of the stored rewards: r' = scale r + shift
     reward_shift: float = 0.0

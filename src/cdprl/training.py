@@ -67,7 +67,11 @@ class Data:
         obs = torch.from_numpy(ds.observations).double()
         if config.normalize_observations:
             self.obs_mean = obs.mean(0).float()
-            self.obs_std = (obs.std(0) + config.obs_norm_eps).float()
+            # a feature (nearly) constant in the data is centred, not scaled: dividing it by eps would turn
+            # a 1e-3 deviation at run time into a unit one (e.g. the z action of the in-plane circles, which
+            # feeds back through the "action to be performed" state and drove policies to the bound)
+            std = obs.std(0)
+            self.obs_std = torch.where(std < config.obs_norm_eps, 1.0, std + config.obs_norm_eps).float()
         else:
             self.obs_mean, self.obs_std = torch.zeros(self.obs_dim), torch.ones(self.obs_dim)
         self.data_stage = ds.reward_transform
