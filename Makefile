@@ -23,9 +23,11 @@ $(STAMP): envs/requirements.txt pyproject.toml
 
 reproduce: env
 	$(BIN)/snakemake --cores $(CORES) --configfile $(CONFIG)
+	$(BIN)/snakemake --configfile $(CONFIG) --report results/report.html
 
 quick: env
 	$(BIN)/snakemake --cores $(CORES) --configfile config/quick.yaml
+	$(BIN)/snakemake --configfile config/quick.yaml --report results/quick/report.html
 
 test: env
 	$(BIN)/python -m pytest -q

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from cdprl.collect import plant_truth, sim_timing
+from cdprl.collect import plant_class, plant_truth, sim_timing
 from cdprl.control import Controller
 from cdprl.errors import CdprlError
 from cdprl.io import write_text_atomic
@@ -65,6 +65,8 @@ def evaluate(
     truth = plant_truth(cfg, robot)
     sets = trajectory_sets(cfg, robot)
     bound = float(cfg["mdp"]["action_bound_m"])
+    mode = cfg["evaluate"].get("plant_mode") or cfg["plant"]["mode"]
+    plant_cls = plant_class({"plant": {**cfg["plant"], "mode": mode}})
     policy_fn = None
     if controller == "drl":
         if policy_dir is None:
@@ -91,6 +93,7 @@ def evaluate(
                 rng,
                 bound,
                 float(cfg["mdp"]["reward_action_weight"]),
+                plant_cls=plant_cls,
             )
             row = {
                 "label": label,

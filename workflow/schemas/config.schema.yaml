@@ -229,6 +229,10 @@ properties:
     type: object
     additionalProperties: false
     properties:
+      plant_mode:
+        enum: [elastic, flexible, null]
+        default: null
+        description: plant the evaluation runs on (null = plant.mode); flexible_plant ablation = train elastic, evaluate flexible
       controllers:
         type: array
         items: {enum: [open_loop, open_loop_tension, drl]}
