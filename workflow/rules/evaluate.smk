@@ -9,6 +9,7 @@ rule eval_baseline:
     output:
         metrics=f"{OUT}/sim/eval/{{controller}}.csv",
         series=f"{OUT}/sim/eval/{{controller}}.npz",
+        prov=f"{OUT}/sim/eval/{{controller}}.prov.json",
     log:
         f"{OUT}/logs/evaluate/{{controller}}.log",
     benchmark:
@@ -21,7 +22,7 @@ rule eval_baseline:
         cfg=cfg_json("robot", "plant", "mdp", "collect", "trajectories", "evaluate"),
     shell:
         "cdprl evaluate --config {params.cfg:q} --controller {wildcards.controller} "
-        "--out {output.metrics} --series {output.series} > {log} 2>&1"
+        "--out {output.metrics} --series {output.series} --prov {output.prov} > {log} 2>&1"
 
 
 rule eval_policy:
@@ -34,6 +35,7 @@ rule eval_policy:
     output:
         metrics=f"{OUT}/sim/eval/drl_{{policy}}_seed{{seed}}.csv",
         series=f"{OUT}/sim/eval/drl_{{policy}}_seed{{seed}}.npz",
+        prov=f"{OUT}/sim/eval/drl_{{policy}}_seed{{seed}}.prov.json",
     log:
         f"{OUT}/logs/evaluate/drl_{{policy}}_seed{{seed}}.log",
     benchmark:
@@ -48,4 +50,4 @@ rule eval_policy:
     shell:
         "cdprl evaluate --config {params.cfg:q} --controller drl --policy {params.policy_dir} "
         "--label {wildcards.policy} --seed {wildcards.seed} --out {output.metrics} "
-        "--series {output.series} > {log} 2>&1"
+        "--series {output.series} --prov {output.prov} > {log} 2>&1"

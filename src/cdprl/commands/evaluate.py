@@ -11,6 +11,7 @@ import numpy as np
 from cdprl.commands.common import add_config_argument, read_config
 from cdprl.evaluate import evaluate, write_rows
 from cdprl.io import atomic_path
+from cdprl.provenance import write_sidecar
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -21,6 +22,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="metrics CSV")
     p.add_argument("--series", required=True, help="time series (.npz) for the figures")
+    p.add_argument("--prov", help="provenance sidecar (JSON) to write")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -31,6 +33,16 @@ def main(args: argparse.Namespace) -> int:
     with atomic_path(args.series) as tmp:
         with open(tmp, "wb") as f:
             np.savez(f, **series)
+    if args.prov:
+        inputs = sorted(str(f) for f in Path(args.policy).glob("policy.*")) if args.policy else []
+        write_sidecar(
+            args.prov,
+            "evaluate",
+            cfg,
+            inputs=inputs,
+            seed=args.seed,
+            extra={"controller": args.controller, "label": args.label or args.controller},
+        )
     mean = {k: float(np.mean([r[k] for r in rows])) for k in ("rms_mm", "end_mm")}
     print(json.dumps({"runs": len(rows), **mean}))
     return 0
