@@ -135,6 +135,11 @@ iql:
     beta_convention: inverse_temperature   # exp(beta A) (IQL paper); ablation beta_temperature: exp(A / beta)
     expectile: 0.85
     exp_adv_clip: 100.0
+    # DEVIATION (README "Does the learned compensation beat open loop?"): the policy does not see the
+    # "action to be performed" (state part 5, columns 27-29); the critics see the whole 30-value state.
+    # With it, the policy copies its previous action and the integrated compensation drifts.
+    # Ablation paper_actor_state restores the paper's policy input.
+    actor_exclude_obs: [27, 28, 29]
   experiment:                   # Table 1 (preset "experiment"); rewards 0.04 r + 2.8 applied by the data stage
     policy_lr: 3.0e-5
     value_lr: 1.0e-5
@@ -144,6 +149,11 @@ iql:
     beta_convention: inverse_temperature
     expectile: 0.85
     exp_adv_clip: 100.0
+    # DEVIATION (README "Does the learned compensation beat open loop?"): the policy does not see the
+    # "action to be performed" (state part 5, columns 27-29); the critics see the whole 30-value state.
+    # With it, the policy copies its previous action and the integrated compensation drifts.
+    # Ablation paper_actor_state restores the paper's policy input.
+    actor_exclude_obs: [27, 28, 29]
 
 evaluate:
   controllers: [open_loop, open_loop_tension, drl]

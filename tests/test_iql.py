@@ -312,3 +312,23 @@ def test_reward_transform_applied_once():
         resolve_reward_transform(preset("sim", reward_scale=0.04, reward_shift=2.8), (0.04, 2.8))
     with pytest.raises(CdprlError, match="not both"):
         resolve_reward_transform(preset("experiment", reward_scale=2.0), (1.0, 0.0))
+
+
+def test_actor_exclude_obs_hides_columns_from_the_policy_only():
+    """The policy reads the kept columns only, in training as in deployment; the critics read everything."""
+    cfg = IQLConfig(hidden=(16, 16), batch_size=32, actor_exclude_obs=(4, 5))
+    a1, a2 = IQL(6, 2, cfg), IQL(6, 2, cfg)
+    assert a1.actor_columns == [0, 1, 2, 3]
+    assert a1.actor.net.layers[0].in_features == 4 and a1.q.layers[0].weight.shape[1] == 8
+    g = torch.Generator().manual_seed(0)
+    obs, act, adv = torch.randn(32, 6, generator=g), torch.rand(32, 2, generator=g) * 2 - 1, torch.randn(32)
+    moved = torch.cat([obs[:, :4], obs[:, 4:] + 5.0], 1)  # only the hidden columns differ
+    a1._update_policy(obs, act, adv)
+    a2._update_policy(moved, act, adv)
+    for p1, p2 in zip(a1.actor.parameters(), a2.actor.parameters(), strict=True):
+        assert torch.equal(p1, p2)
+    assert not torch.equal(a1.q(obs, act), a1.q(moved, act))  # the critics do see them
+    with pytest.raises(CdprlError, match="actor_exclude_obs: index 6 outside"):
+        IQL(6, 2, IQLConfig(hidden=(8,), actor_exclude_obs=(6,)))
+    with pytest.raises(CdprlError, match="excludes every"):
+        IQL(2, 1, IQLConfig(hidden=(8,), actor_exclude_obs=(0, 1)))

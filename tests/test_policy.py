@@ -102,3 +102,59 @@ def test_torchscript_parity(trained, tmp_path):
     with torch.no_grad():
         out = mod(torch.from_numpy(obs)).numpy()
     assert np.abs(out - pol.act(obs)).max() < 1e-5
+
+
+@pytest.fixture
+def subset(tmp_path):
+    """A policy that does not read columns 27-29 (IQLConfig.actor_exclude_obs), saved as training does."""
+    g = torch.Generator().manual_seed(1)
+    mean, std = torch.randn(30, generator=g), torch.rand(30, generator=g) + 0.5
+    iql = IQL(30, 3, IQLConfig(hidden=(32, 32), seed=4, actor_exclude_obs=(27, 28, 29)), mean, std)
+    assert iql.actor_columns == list(range(27))
+    with torch.no_grad():
+        for p in iql.actor.parameters():
+            p.mul_(3.0)
+    meta = _meta()
+    meta["architecture"]["input_columns"] = iql.actor_columns
+    save_policy(tmp_path / "sub", iql.actor.state_dict(), mean[:27], std[:27], meta)
+    obs = np.random.default_rng(2).normal(size=(65, 30)).astype(np.float32) * 2
+    return iql, tmp_path / "sub", obs
+
+
+def test_input_columns_select_and_ignore_the_rest(subset):
+    iql, d, obs = subset
+    pol = load_policy(d)
+    a = pol.act(obs)  # callers pass the whole observation
+    with torch.no_grad():
+        ref = iql.actor((torch.from_numpy(obs[:, :27]) - iql.obs_mean[:27]) / iql.obs_std[:27]).numpy()
+    np.testing.assert_array_equal(a, ref)
+    other = obs.copy()
+    other[:, 27:] = np.random.default_rng(3).normal(size=(65, 3)) * 100  # hidden columns: no effect
+    np.testing.assert_array_equal(pol.act(other), a)
+    other[:, 0] += 1.0  # a read column: an effect
+    assert np.abs(pol.act(other) - a).max() > 1e-4
+
+
+@pytest.mark.filterwarnings("ignore:`torch.jit.load` is deprecated:DeprecationWarning")
+def test_input_columns_export_parity(subset, tmp_path):
+    import onnxruntime as ort
+
+    _, d, obs = subset
+    pol = load_policy(d)
+    sess = ort.InferenceSession(
+        str(export_onnx(pol, tmp_path / "p.onnx")), providers=["CPUExecutionProvider"]
+    )
+    (out,) = sess.run(["action"], {"obs": obs})
+    assert np.abs(out - pol.act(obs)).max() < 1e-5
+    mod = torch.jit.load(str(export_torchscript(pol, tmp_path / "p.ts")))
+    with torch.no_grad():
+        assert np.abs(mod(torch.from_numpy(obs)).numpy() - pol.act(obs)).max() < 1e-5
+
+
+def test_bad_input_columns_one_line(subset):
+    _, d, _ = subset
+    side = json.loads((d / "policy.json").read_text())
+    side["architecture"]["input_columns"] = [0, 5, 30]
+    (d / "policy.json").write_text(json.dumps(side))
+    with pytest.raises(CdprlError, match=r"policy\.json: policy: input_columns .* below obs_dim 30"):
+        load_policy(d)

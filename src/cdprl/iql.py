@@ -59,6 +59,10 @@ class IQLConfig:
     batch_size: int = 512
     epochs: int = 300
     steps_per_epoch: int = 600
+    # observation features the policy does not see (indices into the dataset's observation vector); the
+    # critics always see the whole state. The cdprl configs drop the "action to be performed" (state part 5,
+    # columns 27-29): fed back through it, a policy copies its previous action and drifts (README).
+    actor_exclude_obs: tuple[int, ...] = ()
     # data
     normalize_observations: bool = True  # mean/std of the dataset observations, std + eps (1 if std < eps)
     obs_norm_eps: float = 1e-3
@@ -101,6 +105,8 @@ class IQLConfig:
                 raise bad(name, "must be > 0")
         if not self.hidden or min(self.hidden) < 1:
             raise bad("hidden", "must be a non-empty tuple of positive widths")
+        if any(int(i) < 0 for i in self.actor_exclude_obs):
+            raise bad("actor_exclude_obs", "indices must be >= 0")
         if self.reward_transform is not None and len(self.reward_transform) != 2:
             raise bad("reward_transform", "must be (scale, shift) or None")
 
@@ -158,6 +164,19 @@ def resolve_reward_transform(config: IQLConfig, data_stage: tuple[float, float])
 
 
 # ------------------------------------------------------------------------------------- pure helpers
+
+
+def actor_columns(obs_dim: int, exclude: tuple[int, ...]) -> list[int]:
+    """Observation columns the policy reads: ``range(obs_dim)`` but ``exclude`` (CdprlError if outside)."""
+    bad = sorted(int(i) for i in exclude if not 0 <= int(i) < obs_dim)
+    if bad:
+        raise CdprlError(
+            f"IQLConfig.actor_exclude_obs: index {bad[0]} outside the observation (size {obs_dim})"
+        )
+    cols = [i for i in range(obs_dim) if i not in {int(j) for j in exclude}]
+    if not cols:
+        raise CdprlError("IQLConfig.actor_exclude_obs: excludes every observation feature")
+    return cols
 
 
 def expectile_loss(u: Tensor, tau: float) -> Tensor:
@@ -296,7 +315,10 @@ class IQL:
         self.config, self.obs_dim, self.act_dim = config, obs_dim, act_dim
         gen = torch.Generator().manual_seed(config.seed)
         h = tuple(config.hidden)
-        self.actor = GaussianPolicy(obs_dim, act_dim, h, gen, (config.log_std_min, config.log_std_max))
+        self.actor_columns = actor_columns(obs_dim, config.actor_exclude_obs)
+        self._actor_idx = torch.tensor(self.actor_columns, dtype=torch.long)
+        n_in = len(self.actor_columns)
+        self.actor = GaussianPolicy(n_in, act_dim, h, gen, (config.log_std_min, config.log_std_max))
         self.q = TwinQ(obs_dim, act_dim, h, gen)
         self.v = ValueFunction(obs_dim, h, gen)
         self.q_target = copy.deepcopy(self.q).requires_grad_(False)
@@ -338,6 +360,8 @@ class IQL:
         """One Adam step on L_π = −E[w(A) log π(a|s)] with detached weights; returns (loss, weights)."""
         c = self.config
         w = advantage_weights(adv.detach(), c.beta, c.beta_convention, c.exp_adv_clip)
+        if len(self.actor_columns) < self.obs_dim:
+            obs = obs.index_select(1, self._actor_idx)
         with self._autocast():
             logp = self.actor.log_prob(obs, act)
         loss = -(w * logp).mean()

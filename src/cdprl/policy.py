@@ -4,7 +4,10 @@ Directory layout: ``policy.safetensors`` (weights, never pickle) and ``policy.js
 observation normalisation, action scale in metres, full training config, dataset hash, reward transforms).
 The deployed function is the Gaussian policy's mean (paper §3.4: evaluation uses the mean):
 
-    a = tanh(MLP((s − obs_mean) / obs_std)) ∈ [−1, 1]^act_dim,     compensation [m] = a · action_scale_m
+    a = tanh(MLP((s[cols] − obs_mean) / obs_std)) ∈ [−1, 1]^act_dim,     compensation [m] = a · action_scale_m
+
+``cols`` (sidecar ``architecture.input_columns``; all when absent) are the observation features the policy
+reads (IQLConfig.actor_exclude_obs); callers always pass the whole observation (``obs_dim`` values).
 """
 
 from __future__ import annotations
@@ -33,16 +36,25 @@ _PICKLE_SUFFIXES = (".pt", ".pth", ".pkl", ".pickle", ".ckpt", ".bin")
 
 
 class DeterministicActor(nn.Module):
-    """Raw observation (N, obs_dim) → mean action (N, act_dim) in [−1, 1]; normalisation inside."""
+    """Raw observation (N, obs_dim) → mean action (N, act_dim) in [−1, 1]; column selection and
+    normalisation inside."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]) -> None:
+    def __init__(
+        self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], columns: list[int] | None = None
+    ) -> None:
         super().__init__()
-        sizes = [obs_dim, *hidden, act_dim]
+        cols = list(range(obs_dim)) if columns is None else [int(c) for c in columns]
+        n_in = len(cols)
+        sizes = [n_in, *hidden, act_dim]
         self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in itertools.pairwise(sizes))
-        self.register_buffer("obs_mean", torch.zeros(obs_dim))
-        self.register_buffer("obs_std", torch.ones(obs_dim))
+        self.register_buffer("obs_mean", torch.zeros(n_in))
+        self.register_buffer("obs_std", torch.ones(n_in))
+        self.select = n_in < obs_dim
+        self.register_buffer("columns", torch.tensor(cols, dtype=torch.long), persistent=False)
 
     def forward(self, obs: Tensor) -> Tensor:
+        if self.select:
+            obs = obs.index_select(-1, self.columns)
         x = (obs - self.obs_mean) / self.obs_std
         for layer in self.layers[:-1]:
             x = torch.relu(layer(x))
@@ -51,12 +63,25 @@ class DeterministicActor(nn.Module):
 
 def expected_shapes(arch: dict[str, Any]) -> dict[str, list[int]]:
     """Tensor name → shape implied by the sidecar's architecture."""
-    sizes = [int(arch["obs_dim"]), *(int(h) for h in arch["hidden"]), int(arch["act_dim"])]
+    n_in = len(input_columns(arch))
+    sizes = [n_in, *(int(h) for h in arch["hidden"]), int(arch["act_dim"])]
     shapes = {"obs_mean": [sizes[0]], "obs_std": [sizes[0]], "log_std": [sizes[-1]]}
     for i, (a, b) in enumerate(itertools.pairwise(sizes)):
         shapes[f"layers.{i}.weight"] = [b, a]
         shapes[f"layers.{i}.bias"] = [b]
     return shapes
+
+
+def input_columns(arch: dict[str, Any]) -> list[int]:
+    """Observation columns the network reads (``input_columns``, default all of ``obs_dim``), validated."""
+    obs_dim = int(arch["obs_dim"])
+    cols = arch.get("input_columns")
+    if cols is None:
+        return list(range(obs_dim))
+    cols = [int(c) for c in cols]
+    if not cols or sorted(set(cols)) != cols or cols[0] < 0 or cols[-1] >= obs_dim:
+        raise CdprlError(f"policy: input_columns {cols} must be increasing indices below obs_dim {obs_dim}")
+    return cols
 
 
 @dataclass
@@ -169,6 +194,10 @@ def load_policy(path: str | os.PathLike) -> Policy:
     if sha256_file(weights) != meta["weights_sha256"]:
         raise CdprlError(f"{weights}: sha256 does not match {SIDECAR} (weights replaced or corrupt)")
     arch = meta["architecture"]
+    try:
+        cols = input_columns(arch)
+    except CdprlError as exc:
+        raise CdprlError(f"{side}: {exc}") from None
     shapes = expected_shapes(arch)
     for name, shape in shapes.items():
         if name not in tensors:
@@ -180,7 +209,7 @@ def load_policy(path: str | os.PathLike) -> Policy:
     extra = sorted(set(tensors) - set(shapes))
     if extra:
         raise CdprlError(f"{weights}: unexpected tensor '{extra[0]}'")
-    module = DeterministicActor(int(arch["obs_dim"]), int(arch["act_dim"]), tuple(arch["hidden"]))
+    module = DeterministicActor(int(arch["obs_dim"]), int(arch["act_dim"]), tuple(arch["hidden"]), cols)
     module.load_state_dict({k: v for k, v in tensors.items() if k != "log_std"})
     module.eval()
     return Policy(module=module, meta=meta, log_std=tensors["log_std"])
@@ -207,7 +236,7 @@ def export_torchscript(policy: Policy, path: str | os.PathLike) -> Path:
 
 
 def export_onnx(policy: Policy, path: str | os.PathLike, opset: int = 17) -> Path:
-    """ONNX graph built node by node: Sub, Div, (Gemm, Relu)*, Gemm, Tanh; input "obs" [N, obs_dim]."""
+    """ONNX graph, node by node: [Gather,] Sub, Div, (Gemm, Relu)*, Gemm, Tanh; input "obs" [N, obs_dim]."""
     import onnx
     from onnx import TensorProto, helper, numpy_helper
 
@@ -217,8 +246,13 @@ def export_onnx(policy: Policy, path: str | os.PathLike, opset: int = 17) -> Pat
         numpy_helper.from_array(sd["obs_mean"], "obs_mean"),
         numpy_helper.from_array(sd["obs_std"], "obs_std"),
     ]
-    nodes = [
-        helper.make_node("Sub", ["obs", "obs_mean"], ["x_c"]),
+    nodes, x_in = [], "obs"
+    if policy.module.select:
+        inits.append(numpy_helper.from_array(policy.module.columns.numpy().astype(np.int64), "columns"))
+        nodes.append(helper.make_node("Gather", ["obs", "columns"], ["obs_sel"], axis=1))
+        x_in = "obs_sel"
+    nodes += [
+        helper.make_node("Sub", [x_in, "obs_mean"], ["x_c"]),
         helper.make_node("Div", ["x_c", "obs_std"], ["h0"]),
     ]
     x = "h0"

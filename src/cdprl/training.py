@@ -345,6 +345,7 @@ def _export(out: Path, iql: IQL, data: Data, ds: Dataset, config: IQLConfig) -> 
     arch = {
         "type": "gaussian_mlp_tanh_mean",
         "obs_dim": data.obs_dim,
+        "input_columns": iql.actor_columns,
         "act_dim": data.act_dim,
         "hidden": list(config.hidden),
         "activation": "relu",
@@ -362,4 +363,5 @@ def _export(out: Path, iql: IQL, data: Data, ds: Dataset, config: IQLConfig) -> 
         },
         "training": {"epochs": config.epochs, "steps": iql.step},
     }
-    save_policy(out, iql.actor.state_dict(), iql.obs_mean, iql.obs_std, meta)
+    cols = torch.tensor(iql.actor_columns, dtype=torch.long)
+    save_policy(out, iql.actor.state_dict(), iql.obs_mean[cols], iql.obs_std[cols], meta)

@@ -125,7 +125,12 @@ def iql_sets(preset, seed):
         threads=iql["torch_threads"],
         seed=seed,
     )
-    return " ".join(f"--set {k}={v}" for k, v in sorted(sets.items()))
+    return " ".join(f"--set {k}={_set_value(v)}" for k, v in sorted(sets.items()))
+
+
+def _set_value(v):
+    """A config value as ``cdprl train --set`` text (lists comma-joined, no spaces)."""
+    return ",".join(str(x) for x in v) if isinstance(v, (list, tuple)) else v
 
 
 # ---- figures, tables, summary, run index (workflow/rules/figures.smk) --------------------------------

@@ -45,6 +45,11 @@ $defs:
       target_tau: {type: number, exclusiveMinimum: 0, maximum: 1}
       update_order: {enum: [jax, rlkit]}
       normalize_observations: {type: boolean}
+      actor_exclude_obs:
+        description: observation columns the policy does not see (the critics see all); [27, 28, 29] = the action to be performed
+        type: array
+        items: {type: integer, minimum: 0}
+        uniqueItems: true
   sim_collect:
     type: object
     additionalProperties: false
