@@ -10,7 +10,9 @@ quantities only (the behaviour policies are open loop in the state):
   (f = ``eta_frac``); no behaviour action on a homing segment.
 
 "Truncated distribution" [32]: a normal centred on the interval with sigma = ``sigma_frac`` x half-width,
-truncated to the interval (or uniform), sampled by inverse CDF from the episode's generator.
+truncated to the interval (or uniform), sampled by inverse CDF from the episode's generator:
+x = mid + sigma ndtri(Phi(a) + u (Phi(b) - Phi(a))) (scipy.special; scipy.stats costs ~1.5 s of import in
+every collection process).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import truncnorm
+from scipy.special import ndtr, ndtri
 
 from cdprl.errors import CdprlError
 
@@ -38,8 +40,9 @@ def sample_truncated(
         raise CdprlError(f"collect.distribution: unknown '{dist}' (truncnorm | uniform)")
     mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
     sigma = sigma_frac * half
-    a, b = (lo - mid) / sigma, (hi - mid) / sigma
-    return truncnorm.ppf(u, a, b, loc=mid, scale=sigma)
+    a, b = (lo - mid) / sigma, (hi - mid) / sigma  # symmetric, |a| = 1 / sigma_frac: no tail cancellation
+    pa, pb = ndtr(a), ndtr(b)
+    return np.clip(mid + sigma * ndtri(pa + u * (pb - pa)), lo, hi)
 
 
 @dataclass
