@@ -26,19 +26,20 @@ length (what the PLC commands) and returns sensor readings.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import exudyn as exu
 import numpy as np
 from exudyn.itemInterface import (
-    LoadCoordinate,
     MarkerBodyRigid,
     MarkerNodeCoordinate,
     NodeGenericODE2,
     NodePointGround,
     ObjectConnectorCoordinate,
     ObjectConnectorCoordinateSpringDamper,
+    ObjectConnectorCoordinateSpringDamperExt,
     ObjectConnectorReevingSystemSprings,
     ObjectGround,
     ObjectMass1D,
@@ -54,6 +55,10 @@ from cdprl.tension import closed_form, gravity_wrench
 
 __all__ = ["ElasticPlant", "PlantState", "euler_xyz_from_matrix"]
 
+# CoordinateSpringDamperExt rejects factor0 = 0: a holding drive (zero command velocity) uses this instead;
+# its contribution factor * tau (tau < 1e6 s) is far below the resolution of any coordinate
+_NO_RAMP = 1e-300
+
 
 @dataclass(frozen=True)
 class PlantState:
@@ -68,13 +73,14 @@ class PlantState:
     winch: np.ndarray  # (m,) true paid-out length u [m]
 
 
-def _coordinate(mbs, initial: float, mass: float) -> tuple[int, int]:
-    """A 1-D coordinate (node with a point mass [kg], starting at rest at ``initial`` m) and its marker."""
+def _coordinate(mbs, initial: float, mass: float, velocity: float = 0.0) -> tuple[int, int]:
+    """A 1-D coordinate (node with a point mass [kg], starting at ``initial`` m with ``velocity`` m/s) and
+    its marker."""
     node = mbs.AddNode(
         NodeGenericODE2(
             referenceCoordinates=[0.0],
             initialCoordinates=[initial],
-            initialCoordinates_t=[0.0],
+            initialCoordinates_t=[velocity],
             numberOfODE2Coordinates=1,
         )
     )
@@ -84,10 +90,15 @@ def _coordinate(mbs, initial: float, mass: float) -> tuple[int, int]:
 
 def euler_xyz_from_matrix(R: np.ndarray) -> np.ndarray:
     """Angles (alpha, beta, gamma) with R = Rx(alpha) Ry(beta) Rz(gamma) (|beta| < pi/2)."""
-    beta = np.arcsin(np.clip(R[0, 2], -1.0, 1.0))
-    alpha = np.arctan2(-R[1, 2], R[2, 2])
-    gamma = np.arctan2(-R[0, 1], R[0, 0])
-    return np.array([alpha, beta, gamma])
+    r = np.asarray(R, dtype=float).reshape(9).tolist()  # scalar math: ~10x faster than numpy on a 3x3
+    beta = math.asin(min(max(r[2], -1.0), 1.0))
+    return np.array([math.atan2(-r[5], r[8]), beta, math.atan2(-r[1], r[0])])
+
+
+_POSITION = exu.OutputVariableType.Position
+_ROTATION = exu.OutputVariableType.RotationMatrix
+_VELOCITY = exu.OutputVariableType.Velocity
+_FORCE_LOCAL = exu.OutputVariableType.ForceLocal
 
 
 class ElasticPlant:
@@ -150,11 +161,31 @@ class ElasticPlant:
 
     # ---------------------------------------------------------------- geometry helpers
     def _paths(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cable path lengths over the pulleys (m,) and their excess over the straight spans (m,) [m]."""
         R = rotation_matrix(pose[3:6])
         pts = pose[:3] + self.true.platform_anchors @ R.T
         lengths, _ = cable_paths(self.true.base_anchors, pts, self.true.pulley_radius, self.true.pulley_axes)
         straight = np.linalg.norm(pts - self.true.base_anchors, axis=-1)
         return lengths, lengths - straight
+
+    def _pulley_excess(self, pos: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """Excess path length over the pulleys [m] (m,) for platform position (3,) and rotation (3, 3).
+
+        The same geometry as :func:`cdprl.statics.cable_paths` (wrap angle r * phi + tangent - straight
+        span), written for one pose with the fewest numpy calls: it runs at every chunk boundary.
+        """
+        tm = self.true
+        r, w = tm.pulley_radius, tm.pulley_axes
+        d = pos + tm.platform_anchors @ R.T - tm.base_anchors
+        dz = np.einsum("ij,ij->i", d, w)
+        horiz = d - dz[:, None] * w
+        x = np.sqrt(np.einsum("ij,ij->i", horiz, horiz)) - r
+        if np.any(x <= 0.0):
+            raise CdprlError("pulley: platform point lies within a pulley radius of a swivel axis")
+        rho2 = x * x + dz * dz
+        phi = np.arctan2(dz, x) - np.arccos(np.minimum(r / np.sqrt(rho2), 1.0))
+        wrap = np.mod(phi - np.pi, 2 * np.pi)
+        return r * wrap + np.sqrt(np.maximum(rho2 - r * r, 0.0)) - np.sqrt(np.einsum("ij,ij->i", d, d))
 
     def winch_from_commands(self, enc_cmd: np.ndarray) -> np.ndarray:
         """True paid-out length u [m] that the drive reaches for encoder-length commands [m]."""
@@ -200,7 +231,14 @@ class ElasticPlant:
         self.l_ref = self.l0_home - pulley0  # L0 = L_ref + u ; the pulley's extra path shortens the span
         da = r.cable["damping_ratio"] * tm.stiffness
         axes = exu.Vector3DList([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
-        self.n_winch, self.n_cmd, self.o_cable, self.o_cmd, self.l_hold = [], [], [], [], []
+        # one clock coordinate tau = t shared by all drives (unit velocity, one velocity-level constraint):
+        # the drives' ramped commands c_i(t) = c_i0 + v_i (t - t0) are spring offsets relative to it
+        self._n_clock, m_clock = _coordinate(mbs, 0.0, 1.0, velocity=1.0)
+        mbs.AddObject(
+            ObjectConnectorCoordinate(markerNumbers=[m_ground, m_clock], offset=1.0, velocityLevel=True)
+        )
+        self._k_drive = self.k_pos * self.k_vel
+        self.n_winch, self.o_cable, self.o_drive = [], [], []
         for i in range(m):
             # winch: paid-out length u_i, reflected drum + motor mass
             n_w, m_w = _coordinate(mbs, float(u0[i]), r.winch["reflected_mass"])
@@ -222,29 +260,28 @@ class ElasticPlant:
                     sheavesRadii=[0.0, 0.0],
                 )
             )
-            # drive: command coordinate moving at a set velocity (ramp per chunk)
-            n_c, m_c = _coordinate(mbs, float(u0[i]), 1.0)
-            o_v = mbs.AddObject(
-                ObjectConnectorCoordinate(markerNumbers=[m_ground, m_c], offset=0.0, velocityLevel=True)
-            )
-            # position loop K_v * K_vel as a spring to the command, velocity loop as a damper
-            mbs.AddObject(
-                ObjectConnectorCoordinateSpringDamper(
-                    markerNumbers=[m_c, m_w], stiffness=self.k_pos * self.k_vel, damping=0.0
+            # drive: position loop K_v K_vel (u - c(t)) against the ramped command, velocity loop
+            # K_vel (du/dt - dc/dt) with feed-forward; factor0 = v_i, offset = c_i0 - v_i t0 + hold_i / k
+            # (the velocity loop's integral hold_i enters as an offset), see _chunk_start
+            o_d = mbs.AddObject(
+                ObjectConnectorCoordinateSpringDamperExt(
+                    markerNumbers=[m_clock, m_w],
+                    stiffness=self._k_drive,
+                    damping=0.0 if tm.servo_lag else self.k_vel,
+                    factor0=_NO_RAMP,
+                    factor1=1.0,
+                    offset=float(u0[i] - f0[i] / self._k_drive),
                 )
             )
-            damp_to = m_ground if tm.servo_lag else m_c  # velocity feed-forward unless the lag gap is on
-            mbs.AddObject(
-                ObjectConnectorCoordinateSpringDamper(
-                    markerNumbers=[damp_to, m_w], stiffness=0.0, damping=self.k_vel
+            if tm.servo_lag:  # no velocity feed-forward: the velocity loop damps du/dt itself
+                mbs.AddObject(
+                    ObjectConnectorCoordinateSpringDamper(
+                        markerNumbers=[m_ground, m_w], stiffness=0.0, damping=self.k_vel
+                    )
                 )
-            )
-            # holding force: the cable pulls the drum towards paying out (+u); the drive holds against it
-            self.l_hold.append(mbs.AddLoad(LoadCoordinate(markerNumber=m_w, load=-float(f0[i]))))
             self.n_winch.append(n_w)
-            self.n_cmd.append(n_c)
             self.o_cable.append(o_c)
-            self.o_cmd.append(o_v)
+            self.o_drive.append(o_d)
 
     def _settings(self) -> exu.SimulationSettings:
         """Solver settings: generalized-alpha, modified Newton, tolerances of notes/exudyn.md pitfall 1."""
@@ -280,20 +317,25 @@ class ElasticPlant:
             if not self.true.servo_lag:
                 dv += self.cmd - self._cmd_prev
             self.hold += self.k_vel / self.t_int * dv
-            for i in range(self.m):
-                mbs.SetLoadParameter(self.l_hold[i], "load", float(self.hold[i]))
             self._u_prev = u  # one sensor read serves both uses (same state)
         else:
             self._u_prev = self._winch() if now is None else now.winch
         self._cmd_prev = self.cmd
         target = self.winch_from_commands(np.asarray(enc_cmd_end, float))
         vel = (target - self.cmd) / duration
-        for i in range(self.m):
-            mbs.SetObjectParameter(self.o_cmd[i], "offset", float(vel[i]))
+        # c_i(tau) = cmd_i + vel_i (tau - t); the hold force enters the spring as an offset (see _add_cables)
+        offset = self.cmd - vel * self.t + self.hold / self._k_drive
+        factor = np.where(vel == 0.0, _NO_RAMP, vel).tolist()
+        offset = offset.tolist()
+        for i, o in enumerate(self.o_drive):
+            mbs.SetObjectParameter(o, "factor0", factor[i])
+            mbs.SetObjectParameter(o, "offset", offset[i])
         if self.true.pulley_radius > 0.0:
-            _, pulley = self._paths(self._pose() if now is None else now.pose)
-            for i in range(self.m):
-                mbs.SetObjectParameter(self.o_cable[i], "referenceLength", float(self.l0_home[i] - pulley[i]))
+            # the platform frame of ``now`` (read with it), else read now (state() would draw sensor noise)
+            frame = self._last_frame if now is not None and now is self._last_state else self._frame()
+            l_ref = (self.l0_home - self._pulley_excess(*frame)).tolist()
+            for i, o in enumerate(self.o_cable):
+                mbs.SetObjectParameter(o, "referenceLength", l_ref[i])
         self.cmd = target
         self._last_chunk = duration
 
@@ -376,36 +418,44 @@ class ElasticPlant:
         return self.state()
 
     # ---------------------------------------------------------------- sensors
+    def _frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """Platform position (3,) [m] and rotation matrix (3, 3) from the Exudyn node."""
+        mbs, n = self.mbs, self.n_body
+        return np.asarray(mbs.GetNodeOutput(n, _POSITION)), np.asarray(
+            mbs.GetNodeOutput(n, _ROTATION)
+        ).reshape(3, 3)
+
     def _pose(self) -> np.ndarray:
-        pos = np.asarray(self.mbs.GetNodeOutput(self.n_body, exu.OutputVariableType.Position))
-        R = np.asarray(self.mbs.GetNodeOutput(self.n_body, exu.OutputVariableType.RotationMatrix)).reshape(
-            3, 3
-        )
+        pos, R = self._frame()
         return np.concatenate([pos, euler_xyz_from_matrix(R)])
 
     def _winch(self) -> np.ndarray:
         """Paid-out lengths u [m] (winch coordinates; reference 0, so coordinates = values)."""
-        return np.asarray(self.mbs.systemData.GetODE2Coordinates(), dtype=float)[self._i_winch]
+        return np.asarray(self.mbs.systemData.GetODE2Coordinates())[self._i_winch]
 
     def _tensions(self) -> np.ndarray:
         """True cable tensions [N] (axial spring force of each rope)."""
-        return np.array(
-            [self.mbs.GetObjectOutput(o, exu.OutputVariableType.ForceLocal) for o in self.o_cable]
-        )
+        get = self.mbs.GetObjectOutput
+        return np.array([get(o, _FORCE_LOCAL) for o in self.o_cable])
+
+    _last_state: PlantState | None = None
+    _last_frame: tuple[np.ndarray, np.ndarray] | None = None
 
     def state(self) -> PlantState:
-        mbs, tm = self.mbs, self.true
-        pose = self._pose()
-        vel = np.asarray(mbs.GetNodeOutput(self.n_body, exu.OutputVariableType.Velocity))
+        tm = self.true
+        pos, R = self._last_frame = self._frame()
+        pose = np.concatenate([pos, euler_xyz_from_matrix(R)])
+        vel = np.asarray(self.mbs.GetNodeOutput(self.n_body, _VELOCITY))
         u = self._winch()
         f = self._tensions()
-        enc = self.enc_home + u / tm.drum_scale
-        enc = self.enc_home + np.round((enc - self.enc_home) / self.enc_quantum) * self.enc_quantum
+        q = self.enc_quantum
+        enc = self.enc_home + np.round(u / tm.drum_scale / q) * q
         noise = self.rng.normal(size=self.m) * tm.tension_sigma if tm.tension_sigma > 0 else 0.0
         meas = f * (1.0 + tm.tension_bias) + noise
-        return PlantState(
+        st = self._last_state = PlantState(
             t=self.t, pose=pose, velocity=vel, encoders=enc, tensions=meas, true_tensions=f, winch=u
         )
+        return st
 
 
 class PlantFailure(CdprlError):
