@@ -201,3 +201,6 @@ class FlexiblePlant(ElasticPlant):
             )
             out[i] = float(np.atleast_1d(f)[0])
         return out
+
+    def _winch_indices(self, mbs) -> np.ndarray:  # kinematic winches: no winch coordinates
+        return np.zeros(0, dtype=int)

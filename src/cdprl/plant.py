@@ -37,10 +37,8 @@ from exudyn.itemInterface import (
     MarkerNodeCoordinate,
     NodeGenericODE2,
     NodePointGround,
-    ObjectConnectorCoordinate,
-    ObjectConnectorCoordinateSpringDamper,
-    ObjectConnectorCoordinateSpringDamperExt,
     ObjectConnectorReevingSystemSprings,
+    ObjectGenericODE2,
     ObjectGround,
     ObjectMass1D,
 )
@@ -54,10 +52,6 @@ from cdprl.statics import cable_paths, static_equilibrium
 from cdprl.tension import closed_form, gravity_wrench
 
 __all__ = ["ElasticPlant", "PlantState", "euler_xyz_from_matrix"]
-
-# CoordinateSpringDamperExt rejects factor0 = 0: a holding drive (zero command velocity) uses this instead;
-# its contribution factor * tau (tau < 1e6 s) is far below the resolution of any coordinate
-_NO_RAMP = 1e-300
 
 
 @dataclass(frozen=True)
@@ -117,6 +111,7 @@ class ElasticPlant:
         self, robot: Robot, true: TrueModel, dt: float, start_commands: np.ndarray, rng: np.random.Generator
     ) -> None:
         self.robot, self.true, self.dt, self.rng = robot, true, float(dt), rng
+        self._axes = np.asarray(true.pulley_axes, float).tolist()
         m = robot.n_cables
         servo = robot.winch["servo"]
         self.k_pos = float(servo["position_gain"])  # 1/s
@@ -168,24 +163,28 @@ class ElasticPlant:
         straight = np.linalg.norm(pts - self.true.base_anchors, axis=-1)
         return lengths, lengths - straight
 
-    def _pulley_excess(self, pos: np.ndarray, R: np.ndarray) -> np.ndarray:
+    def _pulley_excess(self, pos: np.ndarray, R: np.ndarray) -> list[float]:
         """Excess path length over the pulleys [m] (m,) for platform position (3,) and rotation (3, 3).
 
-        The same geometry as :func:`cdprl.statics.cable_paths` (wrap angle r * phi + tangent - straight
-        span), written for one pose with the fewest numpy calls: it runs at every chunk boundary.
+        The geometry of :func:`cdprl.statics.cable_paths` (wrap r * angle + tangent, minus the straight
+        span) for one pose in scalar math: it runs at every chunk boundary, where numpy's per-call overhead
+        on 8-element arrays costs ~5x more.
         """
         tm = self.true
-        r, w = tm.pulley_radius, tm.pulley_axes
-        d = pos + tm.platform_anchors @ R.T - tm.base_anchors
-        dz = np.einsum("ij,ij->i", d, w)
-        horiz = d - dz[:, None] * w
-        x = np.sqrt(np.einsum("ij,ij->i", horiz, horiz)) - r
-        if np.any(x <= 0.0):
-            raise CdprlError("pulley: platform point lies within a pulley radius of a swivel axis")
-        rho2 = x * x + dz * dz
-        phi = np.arctan2(dz, x) - np.arccos(np.minimum(r / np.sqrt(rho2), 1.0))
-        wrap = np.mod(phi - np.pi, 2 * np.pi)
-        return r * wrap + np.sqrt(np.maximum(rho2 - r * r, 0.0)) - np.sqrt(np.einsum("ij,ij->i", d, d))
+        r = tm.pulley_radius
+        d_all = (pos + tm.platform_anchors @ R.T - tm.base_anchors).tolist()
+        out = []
+        for (dx, dy, dz), (wx, wy, wz) in zip(d_all, self._axes, strict=True):
+            z = dx * wx + dy * wy + dz * wz  # along the swivel axis
+            hx, hy, hz = dx - z * wx, dy - z * wy, dz - z * wz
+            x = math.sqrt(hx * hx + hy * hy + hz * hz) - r  # from the pulley centre, in its plane
+            if x <= 0.0:
+                raise CdprlError("pulley: platform point lies within a pulley radius of a swivel axis")
+            rho2 = x * x + z * z
+            phi = math.atan2(z, x) - math.acos(min(r / math.sqrt(rho2), 1.0))
+            wrap = (phi - math.pi) % (2.0 * math.pi)
+            out.append(r * wrap + math.sqrt(max(rho2 - r * r, 0.0)) - math.sqrt(dx * dx + dy * dy + dz * dz))
+        return out
 
     def winch_from_commands(self, enc_cmd: np.ndarray) -> np.ndarray:
         """True paid-out length u [m] that the drive reaches for encoder-length commands [m]."""
@@ -214,7 +213,7 @@ class ElasticPlant:
         self._add_cables(mbs, o_ground, m_ground, pose0, u0, f0)
         mbs.Assemble()
         # ODE2 indices of the winch coordinates: one GetODE2Coordinates call reads all of them
-        self._i_winch = np.array([mbs.systemData.GetNodeLTGODE2(n)[0] for n in self.n_winch], dtype=int)
+        self._i_winch = self._winch_indices(mbs)
 
         s = self._settings()
         self.sc, self.mbs, self.settings = sc, mbs, s
@@ -231,17 +230,38 @@ class ElasticPlant:
         self.l_ref = self.l0_home - pulley0  # L0 = L_ref + u ; the pulley's extra path shortens the span
         da = r.cable["damping_ratio"] * tm.stiffness
         axes = exu.Vector3DList([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
-        # one clock coordinate tau = t shared by all drives (unit velocity, one velocity-level constraint):
-        # the drives' ramped commands c_i(t) = c_i0 + v_i (t - t0) are spring offsets relative to it
-        self._n_clock, m_clock = _coordinate(mbs, 0.0, 1.0, velocity=1.0)
-        mbs.AddObject(
-            ObjectConnectorCoordinate(markerNumbers=[m_ground, m_clock], offset=1.0, velocityLevel=True)
+        # winches and drives: one node with the m paid-out lengths u_i and a clock coordinate tau = t (unit
+        # velocity, no force acts on it), one ObjectGenericODE2 for all drives (see _chunk_start):
+        #   M_w u'' + K_vel (u' - v tau') + K_v K_vel (u - v tau) = K_v K_vel (c0 - v t0) + hold + cable,
+        # i.e. the ramped command c(t) = c0 + v (t - t0) without command coordinates or constraints
+        n_dof = m + 1
+        self._n_drive_node = mbs.AddNode(
+            NodeGenericODE2(
+                referenceCoordinates=[0.0] * n_dof,
+                initialCoordinates=[*map(float, u0), 0.0],
+                initialCoordinates_t=[0.0] * m + [1.0],
+                numberOfODE2Coordinates=n_dof,
+            )
         )
         self._k_drive = self.k_pos * self.k_vel
-        self.n_winch, self.o_cable, self.o_drive = [], [], []
+        self._force = np.zeros(n_dof)
+        self._K = np.zeros((n_dof, n_dof))
+        self._K[np.arange(m), np.arange(m)] = self._k_drive
+        self._D = np.zeros((n_dof, n_dof))
+        self._D[np.arange(m), np.arange(m)] = self.k_vel  # velocity loop; its feed-forward column in _D[:, m]
+        self.o_drive = mbs.AddObject(
+            ObjectGenericODE2(
+                nodeNumbers=[self._n_drive_node],
+                massMatrix=np.diag([float(r.winch["reflected_mass"])] * m + [1.0]),
+                stiffnessMatrix=self._K,
+                dampingMatrix=self._D,
+                forceVector=[*(self._k_drive * u0 - f0).tolist(), 0.0],
+            )
+        )
+        self.n_winch, self.o_cable = [], []
         for i in range(m):
-            # winch: paid-out length u_i, reflected drum + motor mass
-            n_w, m_w = _coordinate(mbs, float(u0[i]), r.winch["reflected_mass"])
+            # winch: paid-out length u_i (drum + motor inertia reflected to the cable: M_w)
+            m_w = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=self._n_drive_node, coordinate=i))
             # cable from base anchor to platform anchor, unstretched length L_ref + u
             m_a = mbs.AddMarker(MarkerBodyRigid(bodyNumber=o_ground, localPosition=list(tm.base_anchors[i])))
             m_b = mbs.AddMarker(
@@ -260,28 +280,11 @@ class ElasticPlant:
                     sheavesRadii=[0.0, 0.0],
                 )
             )
-            # drive: position loop K_v K_vel (u - c(t)) against the ramped command, velocity loop
-            # K_vel (du/dt - dc/dt) with feed-forward; factor0 = v_i, offset = c_i0 - v_i t0 + hold_i / k
-            # (the velocity loop's integral hold_i enters as an offset), see _chunk_start
-            o_d = mbs.AddObject(
-                ObjectConnectorCoordinateSpringDamperExt(
-                    markerNumbers=[m_clock, m_w],
-                    stiffness=self._k_drive,
-                    damping=0.0 if tm.servo_lag else self.k_vel,
-                    factor0=_NO_RAMP,
-                    factor1=1.0,
-                    offset=float(u0[i] - f0[i] / self._k_drive),
-                )
-            )
-            if tm.servo_lag:  # no velocity feed-forward: the velocity loop damps du/dt itself
-                mbs.AddObject(
-                    ObjectConnectorCoordinateSpringDamper(
-                        markerNumbers=[m_ground, m_w], stiffness=0.0, damping=self.k_vel
-                    )
-                )
-            self.n_winch.append(n_w)
             self.o_cable.append(o_c)
-            self.o_drive.append(o_d)
+
+    def _winch_indices(self, mbs) -> np.ndarray:
+        """ODE2 indices of the winch coordinates u_i (one GetODE2Coordinates call reads all of them)."""
+        return np.asarray(mbs.systemData.GetNodeLTGODE2(self._n_drive_node)[: self.robot.n_cables], dtype=int)
 
     def _settings(self) -> exu.SimulationSettings:
         """Solver settings: generalized-alpha, modified Newton, tolerances of notes/exudyn.md pitfall 1."""
@@ -290,8 +293,11 @@ class ElasticPlant:
         ti.numberOfSteps = 1
         ti.endTime = self.dt
         ti.verboseMode = 0
-        ti.newton.relativeTolerance = 1e-6
-        ti.newton.absoluteTolerance = 1e-6  # notes/exudyn.md pitfall 1: 1e-10 fails at kN forces
+        # notes/exudyn.md pitfall 1: 1e-10 fails at kN forces.  Against 1e-10 / 1e-8 these change the test
+        # line and the fastest training circle by < 1e-5 mm and < 0.001 N (2 ms steps) and save ~30 % of the
+        # Newton iterations; 1e-4 / 1e-3 saves more but lets a 10 ms-step run overshoot by 6 mm
+        ti.newton.relativeTolerance = 1e-5
+        ti.newton.absoluteTolerance = 1e-4
         ti.generalizedAlpha.spectralRadius = 0.8
         s.solution.file.write = False
         s.parallel.numberOfThreads = 1
@@ -323,17 +329,19 @@ class ElasticPlant:
         self._cmd_prev = self.cmd
         target = self.winch_from_commands(np.asarray(enc_cmd_end, float))
         vel = (target - self.cmd) / duration
-        # c_i(tau) = cmd_i + vel_i (tau - t); the hold force enters the spring as an offset (see _add_cables)
-        offset = self.cmd - vel * self.t + self.hold / self._k_drive
-        factor = np.where(vel == 0.0, _NO_RAMP, vel).tolist()
-        offset = offset.tolist()
-        for i, o in enumerate(self.o_drive):
-            mbs.SetObjectParameter(o, "factor0", factor[i])
-            mbs.SetObjectParameter(o, "offset", offset[i])
+        # drives (see _add_cables): c_i(tau) = cmd_i + vel_i (tau - t), the clock tau = t
+        m, k = self.m, self._k_drive
+        self._K[:m, m] = -k * vel
+        mbs.SetObjectParameter(self.o_drive, "stiffnessMatrix", self._K)
+        if not self.true.servo_lag:  # velocity feed-forward: the velocity loop tracks dc/dt = vel
+            self._D[:m, m] = -self.k_vel * vel
+            mbs.SetObjectParameter(self.o_drive, "dampingMatrix", self._D)
+        self._force[:m] = k * (self.cmd - vel * self.t) + self.hold
+        mbs.SetObjectParameter(self.o_drive, "forceVector", self._force)
         if self.true.pulley_radius > 0.0:
             # the platform frame of ``now`` (read with it), else read now (state() would draw sensor noise)
             frame = self._last_frame if now is not None and now is self._last_state else self._frame()
-            l_ref = (self.l0_home - self._pulley_excess(*frame)).tolist()
+            l_ref = (self.l0_home - np.array(self._pulley_excess(*frame))).tolist()
             for i, o in enumerate(self.o_cable):
                 mbs.SetObjectParameter(o, "referenceLength", l_ref[i])
         self.cmd = target
