@@ -31,6 +31,8 @@ velocity loop's compliance and its integral action.  The encoders read this u as
 
 from __future__ import annotations
 
+import math
+
 import exudyn as exu
 import numpy as np
 from exudyn.itemInterface import (
@@ -94,7 +96,8 @@ class FlexiblePlant(ElasticPlant):
         self._u_start, self._u_target = self._u.copy(), self._u.copy()
         self._t_chunk, self._len_chunk, self._t_last = 0.0, 1.0, 0.0
         l0 = self.l_ref + self._u
-        self._set: list[tuple[float, float]] = [(np.nan, np.nan)] * r.n_cables  # last (eps0, EA'/EA) set
+        self._set: list[tuple[float, float]] = [(np.nan, np.nan)] * r.n_cables  # last (eps0, EA') set
+        self._damping = (self.da * self.span / l0).tolist()  # last DA' set
         for i in range(r.n_cables):
             a, b = tm.base_anchors[i], ends[i]
             d = (b - a) / self.span[i]
@@ -126,7 +129,9 @@ class FlexiblePlant(ElasticPlant):
                 )
             )
             m_b = mbs.AddMarker(
-                MarkerBodyRigid(bodyNumber=self.o_body, localPosition=list(tm.platform_anchors[i]))
+                MarkerBodyRigid(
+                    bodyNumber=self.o_body, localPosition=list(tm.platform_anchors[i] - self._com)
+                )
             )
             mbs.AddObject(
                 ObjectJointSpherical(
@@ -145,48 +150,56 @@ class FlexiblePlant(ElasticPlant):
 
     # ---------------------------------------------------------------- stepping
     def _chunk_start(self, enc_cmd_end: np.ndarray, duration: float, now: PlantState | None = None) -> None:
-        """Ramp the (kinematic) winch command to ``enc_cmd_end`` over ``duration`` s; pulley path update."""
+        """Ramp the (kinematic) winch command to ``enc_cmd_end`` over ``duration`` s; pulley path update;
+        axial damping rescaled for the chunk's mid-point length (module doc)."""
         self._cmd_prev = self.cmd
         target = self.winch_from_commands(np.asarray(enc_cmd_end, float))
         if self.true.pulley_radius > 0.0:
-            _, pulley = self._paths(self._pose() if now is None else now.pose)
-            self.l_ref = self.l0_home - pulley
+            frame = self._last_frame if now is not None and now is self._last_state else self._frame()
+            self.l_ref = self.l0_home - np.array(self._pulley_excess(*frame))
         self._u_start, self._u_target = self.cmd.copy(), target
         self._t_chunk, self._len_chunk = self.t, duration
         self.cmd = target
         self._last_chunk = duration
+        damping = (self.da * self.span / (self.l_ref + 0.5 * (self._u + target))).tolist()
+        set_parameter = self.mbs.SetObjectParameter
+        for i, elems in enumerate(self.o_elems):
+            if damping[i] != self._damping[i]:
+                self._damping[i] = damping[i]
+                for o in elems:
+                    set_parameter(o, "axialDamping", damping[i])
 
     def _set_lengths(self, l0: np.ndarray, l0_dot: np.ndarray) -> None:
-        """Reference strain and rescaled axial stiffness / damping of every element (module doc)."""
-        mbs, ea, da = self.mbs, self.ea, self.da
+        """Reference strain and rescaled axial stiffness of every element (module doc)."""
+        eps0 = (l0 / self.span - 1.0 + (self.da / self.ea) * l0_dot / self.span).tolist()
+        stiffness = (self.ea * self.span / l0).tolist()
+        set_parameter, last = self.mbs.SetObjectParameter, self._set
         for i, elems in enumerate(self.o_elems):
-            scale = float(self.span[i] / l0[i])
-            eps0 = float(l0[i] / self.span[i] - 1.0 + da / ea * l0_dot[i] / self.span[i])
-            if self._set[i] == (eps0, scale):  # unchanged (holding): skip 3 calls per element
+            if last[i] == (eps0[i], stiffness[i]):  # unchanged (holding): skip 2 calls per element
                 continue
-            self._set[i] = (eps0, scale)
+            last[i] = (eps0[i], stiffness[i])
             for o in elems:
-                mbs.SetObjectParameter(o, "referenceAxialStrain", eps0)
-                mbs.SetObjectParameter(o, "axialStiffness", ea * scale)
-                mbs.SetObjectParameter(o, "axialDamping", da * scale)
+                set_parameter(o, "referenceAxialStrain", eps0[i])
+                set_parameter(o, "axialStiffness", stiffness[i])
 
-    def _per_step(self, t: float) -> None:  # type: ignore[override]
+    def _per_step(self, t: float) -> bool:  # type: ignore[override]
         """Pre-step hook (t = end of the step): winch position at t, then the cables' unstretched lengths."""
         h = t - self._t_last
         if h <= 0.0:
-            return
+            return True
         frac = min(max((t - self._t_chunk) / self._len_chunk, 0.0), 1.0)
-        c = self._u_start + frac * (self._u_target - self._u_start)
-        v = (self._u_target - self._u_start) / self._len_chunk
+        du = self._u_target - self._u_start
+        c = self._u_start + frac * du
         u_old = self._u
         if self.true.servo_lag:  # du/dt = K_v (c - u), c a ramp of slope v: exact step solution
-            kv = self.k_pos
-            lag = v / kv
-            self._u = c - lag + (u_old - (c - v * h) + lag) * np.exp(-kv * h)
+            v = du / self._len_chunk
+            lag = v / self.k_pos
+            self._u = c - lag + (u_old - (c - v * h) + lag) * math.exp(-self.k_pos * h)
         else:
             self._u = c
         self._t_last = t
         self._set_lengths(self.l_ref + self._u, (self._u - u_old) / h)
+        return True
 
     # ---------------------------------------------------------------- sensors
     def _winch(self) -> np.ndarray:

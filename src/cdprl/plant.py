@@ -92,6 +92,7 @@ def euler_xyz_from_matrix(R: np.ndarray) -> np.ndarray:
 _POSITION = exu.OutputVariableType.Position
 _ROTATION = exu.OutputVariableType.RotationMatrix
 _VELOCITY = exu.OutputVariableType.Velocity
+_OMEGA = exu.OutputVariableType.AngularVelocity
 _FORCE_LOCAL = exu.OutputVariableType.ForceLocal
 
 
@@ -199,11 +200,18 @@ class ElasticPlant:
         n_ground = mbs.AddNode(NodePointGround(referenceCoordinates=[0.0, 0.0, 0.0]))
         m_ground = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=n_ground, coordinate=0))
 
-        inertia = RigidBodyInertia(mass=tm.mass, inertiaTensor=r.inertia, com=tm.com, inertiaTensorAtCOM=True)
+        # the body's node sits at the centre of mass (offset tm.com in the platform frame): its mass matrix is
+        # then constant and Exudyn does not rebuild the system mass matrix every step (with ANCF cables that
+        # rebuild costs ~25 % of a step); anchors and pose readout are shifted by the offset instead
+        self._com = np.asarray(tm.com, dtype=float)
+        R0 = rotation_matrix(pose0[3:6])
+        inertia = RigidBodyInertia(
+            mass=tm.mass, inertiaTensor=r.inertia, com=[0.0] * 3, inertiaTensorAtCOM=True
+        )
         body = mbs.CreateRigidBody(
             inertia=inertia,
-            referencePosition=list(pose0[:3]),
-            referenceRotationMatrix=rotation_matrix(pose0[3:6]),
+            referencePosition=list(pose0[:3] + R0 @ self._com),
+            referenceRotationMatrix=R0,
             gravity=[0.0, 0.0, -r.gravity],
             nodeType=exu.NodeType.RotationRotationVector,
             returnDict=True,
@@ -265,7 +273,9 @@ class ElasticPlant:
             # cable from base anchor to platform anchor, unstretched length L_ref + u
             m_a = mbs.AddMarker(MarkerBodyRigid(bodyNumber=o_ground, localPosition=list(tm.base_anchors[i])))
             m_b = mbs.AddMarker(
-                MarkerBodyRigid(bodyNumber=self.o_body, localPosition=list(tm.platform_anchors[i]))
+                MarkerBodyRigid(
+                    bodyNumber=self.o_body, localPosition=list(tm.platform_anchors[i] - self._com)
+                )
             )
             o_c = mbs.AddObject(
                 ObjectConnectorReevingSystemSprings(
@@ -427,11 +437,10 @@ class ElasticPlant:
 
     # ---------------------------------------------------------------- sensors
     def _frame(self) -> tuple[np.ndarray, np.ndarray]:
-        """Platform position (3,) [m] and rotation matrix (3, 3) from the Exudyn node."""
+        """Platform position (3,) [m] (its reference point, not the COM node) and rotation matrix (3, 3)."""
         mbs, n = self.mbs, self.n_body
-        return np.asarray(mbs.GetNodeOutput(n, _POSITION)), np.asarray(
-            mbs.GetNodeOutput(n, _ROTATION)
-        ).reshape(3, 3)
+        R = np.asarray(mbs.GetNodeOutput(n, _ROTATION)).reshape(3, 3)
+        return np.asarray(mbs.GetNodeOutput(n, _POSITION)) - R @ self._com, R
 
     def _pose(self) -> np.ndarray:
         pos, R = self._frame()
@@ -453,7 +462,11 @@ class ElasticPlant:
         tm = self.true
         pos, R = self._last_frame = self._frame()
         pose = np.concatenate([pos, euler_xyz_from_matrix(R)])
-        vel = np.asarray(self.mbs.GetNodeOutput(self.n_body, _VELOCITY))
+        mbs, n = self.mbs, self.n_body
+        (wx, wy, wz), (cx, cy, cz) = mbs.GetNodeOutput(n, _OMEGA).tolist(), (R @ self._com).tolist()
+        vel = np.asarray(mbs.GetNodeOutput(n, _VELOCITY)) - np.array(  # reference point: v_com - w x (R com)
+            [wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx]
+        )
         u = self._winch()
         f = self._tensions()
         q = self.enc_quantum
