@@ -18,7 +18,9 @@ Cable i (SI units):
 
   so the axial force EA' (eps - eps0) + DA' deps/dt = EA (L - L0) / L0 + DA (dL/dt - dL0/dt) / L0 is the
   elastic plant's law (the dL0/dt term in eps0 removes the damping's resistance to paying out).  The cable's
-  mass stays rho A L_ref (not updated while reeling).  Updated every integration step (pre-step hook).
+  mass stays rho A L_ref (not updated while reeling).  eps0 and EA' are updated every integration step
+  (pre-step hook); DA' once per chunk, for the chunk's mid-point length (it changes by < 1 % within a
+  chunk, i.e. < 0.01 N of damping force).
 * ANCF cables are **not** tension-only: a slack cable transmits compression (notes §4).
 * tension readout: the axial force of the last element at the platform end (+ sensor noise / bias).
 

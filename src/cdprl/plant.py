@@ -6,19 +6,26 @@ model come from its reality section (:mod:`cdprl.reality`).
 
 Model (SI units):
 
-* platform: rigid body (mass, inertia about the COM, COM offset), gravity -z;
+* platform: rigid body (mass, inertia about the COM, COM offset), gravity -z; its Exudyn node sits at the
+  COM (constant mass matrix), anchors and the reported pose refer to the platform frame;
 * cable i: ``ObjectConnectorReevingSystemSprings`` from base anchor a_i to platform anchor b_i, force
   EA (L - L0)/L0 + DA (dL/dt - dL0/dt)/L0, tension-only (tanh regularisation, 1 N); its unstretched length
   L0 = L_ref + u_i follows the winch coordinate u_i (paid-out cable, m);
-* winch i: one coordinate u_i with the drum and motor inertia reflected to the cable (mass J/r^2);
+* winch i: coordinate u_i with the drum and motor inertia reflected to the cable (mass M_w = J/r^2);
 * drive i: cascaded position loop of the servo drive: a velocity command K_v (c_i - u_i) (+ the command's
   own velocity unless ``servo_lag``) tracked by a stiff velocity loop of gain K_vel whose integral
   (updated every control chunk) holds the cable tension, so no static error remains while the following
-  error v / K_v of a ramp does.  The command c_i(t) is a ramp per control chunk (the PLC
-  interpolating between cycles); it is realised by a command coordinate driven at constant velocity by a
-  velocity-level coordinate constraint, so no Python runs inside a chunk.
+  error v / K_v of a ramp does:  M_w u'' = -K_v K_vel (u - c) - K_vel (u' - c') + hold + cable force
+  (c' left out with ``servo_lag``).  The command c_i(t) = c_i0 + v_i (t - t0) is an exact ramp per
+  control chunk (the PLC interpolating between cycles).  All winches share one Exudyn node with a clock
+  coordinate tau (= t: unit velocity, no force on it), and one ``ObjectGenericODE2`` carries every drive:
+  the ramp's v_i tau terms are its stiffness / damping columns of tau, c_i0 - v_i t0 and the hold its
+  force vector, so a chunk boundary sets 2-3 parameters and no Python runs inside a chunk.
 * pulleys (reality gap): the pose-dependent extra path length over each swivelling pulley is applied to
   L_ref at every chunk.
+* solver: generalized-alpha (spectral radius 0.8), modified Newton (relative / absolute tolerance 1e-5 /
+  1e-4), dense LU; one ``SolveSteps`` call per episode (:meth:`ElasticPlant.run`) or per chunk
+  (:meth:`ElasticPlant.advance`).
 
 The plant knows nothing about trajectories or policies: it takes cable-length commands in *encoder*
 length (what the PLC commands) and returns sensor readings.

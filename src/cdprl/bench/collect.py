@@ -1,10 +1,13 @@
 """``cdprl bench collect``: collection throughput on one core vs two processes in parallel.
 
-Config: config/ci.yaml (linear training set, 300 steps x 10 ms per episode) with ``collect.linear.repeats``
-raised so that one process collects ``EPISODES`` episodes.  The 1-core figure is one ``cdprl collect``
-process with ``--shards 1``; the 2-core figure is two ``cdprl collect --shard k --shards 2`` processes
-started together (each half the episodes), so the scaling ratio is measured in the same run; the two
-settings are run ``ROUNDS`` times interleaved and the best time of each is kept.
+Config: config/ci.yaml (linear training set, 300 steps x 10 ms per episode), cut to ``TRAJECTORIES``
+training lines with ``collect.linear.repeats`` = ``SHARD_EPISODES``, so that one process collects
+``TRAJECTORIES x SHARD_EPISODES`` episodes and each of two processes one paper-sized shard (the workflow
+shards by trajectory: one trajectory's 50 linear episodes of 300 steps, paper §3.5).  The 1-core figure
+is one ``cdprl collect`` process with ``--shards 1``; the 2-core figure is two
+``cdprl collect --shard k --shards 2`` processes started together (each half the episodes), so the
+scaling ratio is measured in the same run; the two settings are run ``ROUNDS`` times interleaved and the
+best time of each is kept.
 
 Two figures per setting: ``*_compute`` uses the wall time the collector reports itself (rollouts only,
 after imports and robot loading; for two processes the slower one), ``transitions_per_s_*`` uses the
@@ -26,7 +29,9 @@ from typing import Any
 
 from cdprl.config import load_config, subset
 
-EPISODES = 16  # linear episodes collected by the one-core process (two trajectories x 8 repeats)
+TRAJECTORIES = 2  # training lines in the benchmark's linear set
+SHARD_EPISODES = 50  # episodes per trajectory = per shard of the 2-process run (paper: 50 per line)
+EPISODES = TRAJECTORIES * SHARD_EPISODES  # linear episodes collected by the one-core process
 ROUNDS = 2  # 1-core and 2-core runs interleaved ROUNDS times; the best of each is reported
 CIRCULAR_EPISODES = 2
 _SECTIONS = ("robot", "plant", "mdp", "collect", "trajectories")
@@ -42,9 +47,13 @@ def _ci_config() -> Path:
     raise FileNotFoundError("config/ci.yaml not found (run the benchmark from the repository)")
 
 
-def bench_config(kind: str, episodes: int) -> dict[str, Any]:
-    """The ci-scale config with ``repeats`` chosen so that the ``kind`` training set has ``episodes``."""
+def bench_config(kind: str, episodes: int, trajectories: int | None = None) -> dict[str, Any]:
+    """The ci-scale config with ``repeats`` chosen so that the ``kind`` training set has ``episodes``;
+    ``trajectories``: keep only the first that many linear training lines."""
     cfg = load_config(str(_ci_config()))
+    if trajectories is not None and kind == "linear":
+        lin = cfg["trajectories"]["linear"]
+        lin["train_ends"] = lin["train_ends"][:trajectories]
     n_traj = len(cfg["trajectories"]["linear"]["train_ends"]) if kind == "linear" else None
     if n_traj is None:
         n_traj = len(cfg["trajectories"]["circular"]["train_radii"]) * len(
@@ -106,13 +115,14 @@ def run() -> dict[str, Any]:
     load = os.getloadavg()[0]
     res: dict[str, Any] = {
         "episodes": EPISODES,
+        "shard_episodes_2cores": SHARD_EPISODES,
         "rounds": ROUNDS,
         "cpus": os.cpu_count(),
         "load_avg_1min": round(load, 2),
     }
     with tempfile.TemporaryDirectory(prefix="cdprl-bench-collect-") as d:
         tmp = Path(d)
-        cfg = bench_config("linear", EPISODES)
+        cfg = bench_config("linear", EPISODES, TRAJECTORIES)
         ones, twos = [], []
         for _ in range(ROUNDS):  # interleaved, so a change in the others' load hits both settings
             ones.append(_run_parallel(cfg, "linear", 1, tmp))
