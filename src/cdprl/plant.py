@@ -6,19 +6,26 @@ model come from its reality section (:mod:`cdprl.reality`).
 
 Model (SI units):
 
-* platform: rigid body (mass, inertia about the COM, COM offset), gravity -z;
+* platform: rigid body (mass, inertia about the COM, COM offset), gravity -z; its Exudyn node sits at the
+  COM (constant mass matrix), anchors and the reported pose refer to the platform frame;
 * cable i: ``ObjectConnectorReevingSystemSprings`` from base anchor a_i to platform anchor b_i, force
   EA (L - L0)/L0 + DA (dL/dt - dL0/dt)/L0, tension-only (tanh regularisation, 1 N); its unstretched length
   L0 = L_ref + u_i follows the winch coordinate u_i (paid-out cable, m);
-* winch i: one coordinate u_i with the drum and motor inertia reflected to the cable (mass J/r^2);
+* winch i: coordinate u_i with the drum and motor inertia reflected to the cable (mass M_w = J/r^2);
 * drive i: cascaded position loop of the servo drive: a velocity command K_v (c_i - u_i) (+ the command's
   own velocity unless ``servo_lag``) tracked by a stiff velocity loop of gain K_vel whose integral
   (updated every control chunk) holds the cable tension, so no static error remains while the following
-  error v / K_v of a ramp does.  The command c_i(t) is a ramp per control chunk (the PLC
-  interpolating between cycles); it is realised by a command coordinate driven at constant velocity by a
-  velocity-level coordinate constraint, so no Python runs inside a chunk.
+  error v / K_v of a ramp does:  M_w u'' = -K_v K_vel (u - c) - K_vel (u' - c') + hold + cable force
+  (c' left out with ``servo_lag``).  The command c_i(t) = c_i0 + v_i (t - t0) is an exact ramp per
+  control chunk (the PLC interpolating between cycles).  All winches share one Exudyn node with a clock
+  coordinate tau (= t: unit velocity, no force on it), and one ``ObjectGenericODE2`` carries every drive:
+  the ramp's v_i tau terms are its stiffness / damping columns of tau, c_i0 - v_i t0 and the hold its
+  force vector, so a chunk boundary sets 2-3 parameters and no Python runs inside a chunk.
 * pulleys (reality gap): the pose-dependent extra path length over each swivelling pulley is applied to
   L_ref at every chunk.
+* solver: generalized-alpha (spectral radius 0.8), modified Newton (relative / absolute tolerance 1e-5 /
+  1e-4), dense LU; one ``SolveSteps`` call per episode (:meth:`ElasticPlant.run`) or per chunk
+  (:meth:`ElasticPlant.advance`).
 
 The plant knows nothing about trajectories or policies: it takes cable-length commands in *encoder*
 length (what the PLC commands) and returns sensor readings.
@@ -26,20 +33,19 @@ length (what the PLC commands) and returns sensor readings.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import exudyn as exu
 import numpy as np
 from exudyn.itemInterface import (
-    LoadCoordinate,
     MarkerBodyRigid,
     MarkerNodeCoordinate,
     NodeGenericODE2,
     NodePointGround,
-    ObjectConnectorCoordinate,
-    ObjectConnectorCoordinateSpringDamper,
     ObjectConnectorReevingSystemSprings,
+    ObjectGenericODE2,
     ObjectGround,
     ObjectMass1D,
 )
@@ -68,13 +74,14 @@ class PlantState:
     winch: np.ndarray  # (m,) true paid-out length u [m]
 
 
-def _coordinate(mbs, initial: float, mass: float) -> tuple[int, int]:
-    """A 1-D coordinate (node with a point mass [kg], starting at rest at ``initial`` m) and its marker."""
+def _coordinate(mbs, initial: float, mass: float, velocity: float = 0.0) -> tuple[int, int]:
+    """A 1-D coordinate (node with a point mass [kg], starting at ``initial`` m with ``velocity`` m/s) and
+    its marker."""
     node = mbs.AddNode(
         NodeGenericODE2(
             referenceCoordinates=[0.0],
             initialCoordinates=[initial],
-            initialCoordinates_t=[0.0],
+            initialCoordinates_t=[velocity],
             numberOfODE2Coordinates=1,
         )
     )
@@ -84,10 +91,16 @@ def _coordinate(mbs, initial: float, mass: float) -> tuple[int, int]:
 
 def euler_xyz_from_matrix(R: np.ndarray) -> np.ndarray:
     """Angles (alpha, beta, gamma) with R = Rx(alpha) Ry(beta) Rz(gamma) (|beta| < pi/2)."""
-    beta = np.arcsin(np.clip(R[0, 2], -1.0, 1.0))
-    alpha = np.arctan2(-R[1, 2], R[2, 2])
-    gamma = np.arctan2(-R[0, 1], R[0, 0])
-    return np.array([alpha, beta, gamma])
+    r = np.asarray(R, dtype=float).reshape(9).tolist()  # scalar math: ~10x faster than numpy on a 3x3
+    beta = math.asin(min(max(r[2], -1.0), 1.0))
+    return np.array([math.atan2(-r[5], r[8]), beta, math.atan2(-r[1], r[0])])
+
+
+_POSITION = exu.OutputVariableType.Position
+_ROTATION = exu.OutputVariableType.RotationMatrix
+_VELOCITY = exu.OutputVariableType.Velocity
+_OMEGA = exu.OutputVariableType.AngularVelocity
+_FORCE_LOCAL = exu.OutputVariableType.ForceLocal
 
 
 class ElasticPlant:
@@ -106,6 +119,7 @@ class ElasticPlant:
         self, robot: Robot, true: TrueModel, dt: float, start_commands: np.ndarray, rng: np.random.Generator
     ) -> None:
         self.robot, self.true, self.dt, self.rng = robot, true, float(dt), rng
+        self._axes = np.asarray(true.pulley_axes, float).tolist()
         m = robot.n_cables
         servo = robot.winch["servo"]
         self.k_pos = float(servo["position_gain"])  # 1/s
@@ -150,11 +164,35 @@ class ElasticPlant:
 
     # ---------------------------------------------------------------- geometry helpers
     def _paths(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cable path lengths over the pulleys (m,) and their excess over the straight spans (m,) [m]."""
         R = rotation_matrix(pose[3:6])
         pts = pose[:3] + self.true.platform_anchors @ R.T
         lengths, _ = cable_paths(self.true.base_anchors, pts, self.true.pulley_radius, self.true.pulley_axes)
         straight = np.linalg.norm(pts - self.true.base_anchors, axis=-1)
         return lengths, lengths - straight
+
+    def _pulley_excess(self, pos: np.ndarray, R: np.ndarray) -> list[float]:
+        """Excess path length over the pulleys [m] (m,) for platform position (3,) and rotation (3, 3).
+
+        The geometry of :func:`cdprl.statics.cable_paths` (wrap r * angle + tangent, minus the straight
+        span) for one pose in scalar math: it runs at every chunk boundary, where numpy's per-call overhead
+        on 8-element arrays costs ~5x more.
+        """
+        tm = self.true
+        r = tm.pulley_radius
+        d_all = (pos + tm.platform_anchors @ R.T - tm.base_anchors).tolist()
+        out = []
+        for (dx, dy, dz), (wx, wy, wz) in zip(d_all, self._axes, strict=True):
+            z = dx * wx + dy * wy + dz * wz  # along the swivel axis
+            hx, hy, hz = dx - z * wx, dy - z * wy, dz - z * wz
+            x = math.sqrt(hx * hx + hy * hy + hz * hz) - r  # from the pulley centre, in its plane
+            if x <= 0.0:
+                raise CdprlError("pulley: platform point lies within a pulley radius of a swivel axis")
+            rho2 = x * x + z * z
+            phi = math.atan2(z, x) - math.acos(min(r / math.sqrt(rho2), 1.0))
+            wrap = (phi - math.pi) % (2.0 * math.pi)
+            out.append(r * wrap + math.sqrt(max(rho2 - r * r, 0.0)) - math.sqrt(dx * dx + dy * dy + dz * dz))
+        return out
 
     def winch_from_commands(self, enc_cmd: np.ndarray) -> np.ndarray:
         """True paid-out length u [m] that the drive reaches for encoder-length commands [m]."""
@@ -169,11 +207,18 @@ class ElasticPlant:
         n_ground = mbs.AddNode(NodePointGround(referenceCoordinates=[0.0, 0.0, 0.0]))
         m_ground = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=n_ground, coordinate=0))
 
-        inertia = RigidBodyInertia(mass=tm.mass, inertiaTensor=r.inertia, com=tm.com, inertiaTensorAtCOM=True)
+        # the body's node sits at the centre of mass (offset tm.com in the platform frame): its mass matrix is
+        # then constant and Exudyn does not rebuild the system mass matrix every step (with ANCF cables that
+        # rebuild costs ~25 % of a step); anchors and pose readout are shifted by the offset instead
+        self._com = np.asarray(tm.com, dtype=float)
+        R0 = rotation_matrix(pose0[3:6])
+        inertia = RigidBodyInertia(
+            mass=tm.mass, inertiaTensor=r.inertia, com=[0.0] * 3, inertiaTensorAtCOM=True
+        )
         body = mbs.CreateRigidBody(
             inertia=inertia,
-            referencePosition=list(pose0[:3]),
-            referenceRotationMatrix=rotation_matrix(pose0[3:6]),
+            referencePosition=list(pose0[:3] + R0 @ self._com),
+            referenceRotationMatrix=R0,
             gravity=[0.0, 0.0, -r.gravity],
             nodeType=exu.NodeType.RotationRotationVector,
             returnDict=True,
@@ -183,7 +228,7 @@ class ElasticPlant:
         self._add_cables(mbs, o_ground, m_ground, pose0, u0, f0)
         mbs.Assemble()
         # ODE2 indices of the winch coordinates: one GetODE2Coordinates call reads all of them
-        self._i_winch = np.array([mbs.systemData.GetNodeLTGODE2(n)[0] for n in self.n_winch], dtype=int)
+        self._i_winch = self._winch_indices(mbs)
 
         s = self._settings()
         self.sc, self.mbs, self.settings = sc, mbs, s
@@ -200,14 +245,44 @@ class ElasticPlant:
         self.l_ref = self.l0_home - pulley0  # L0 = L_ref + u ; the pulley's extra path shortens the span
         da = r.cable["damping_ratio"] * tm.stiffness
         axes = exu.Vector3DList([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
-        self.n_winch, self.n_cmd, self.o_cable, self.o_cmd, self.l_hold = [], [], [], [], []
+        # winches and drives: one node with the m paid-out lengths u_i and a clock coordinate tau = t (unit
+        # velocity, no force acts on it), one ObjectGenericODE2 for all drives (see _chunk_start):
+        #   M_w u'' + K_vel (u' - v tau') + K_v K_vel (u - v tau) = K_v K_vel (c0 - v t0) + hold + cable,
+        # i.e. the ramped command c(t) = c0 + v (t - t0) without command coordinates or constraints
+        n_dof = m + 1
+        self._n_drive_node = mbs.AddNode(
+            NodeGenericODE2(
+                referenceCoordinates=[0.0] * n_dof,
+                initialCoordinates=[*map(float, u0), 0.0],
+                initialCoordinates_t=[0.0] * m + [1.0],
+                numberOfODE2Coordinates=n_dof,
+            )
+        )
+        self._k_drive = self.k_pos * self.k_vel
+        self._force = np.zeros(n_dof)
+        self._K = np.zeros((n_dof, n_dof))
+        self._K[np.arange(m), np.arange(m)] = self._k_drive
+        self._D = np.zeros((n_dof, n_dof))
+        self._D[np.arange(m), np.arange(m)] = self.k_vel  # velocity loop; its feed-forward column in _D[:, m]
+        self.o_drive = mbs.AddObject(
+            ObjectGenericODE2(
+                nodeNumbers=[self._n_drive_node],
+                massMatrix=np.diag([float(r.winch["reflected_mass"])] * m + [1.0]),
+                stiffnessMatrix=self._K,
+                dampingMatrix=self._D,
+                forceVector=[*(self._k_drive * u0 - f0).tolist(), 0.0],
+            )
+        )
+        self.n_winch, self.o_cable = [], []
         for i in range(m):
-            # winch: paid-out length u_i, reflected drum + motor mass
-            n_w, m_w = _coordinate(mbs, float(u0[i]), r.winch["reflected_mass"])
+            # winch: paid-out length u_i (drum + motor inertia reflected to the cable: M_w)
+            m_w = mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=self._n_drive_node, coordinate=i))
             # cable from base anchor to platform anchor, unstretched length L_ref + u
             m_a = mbs.AddMarker(MarkerBodyRigid(bodyNumber=o_ground, localPosition=list(tm.base_anchors[i])))
             m_b = mbs.AddMarker(
-                MarkerBodyRigid(bodyNumber=self.o_body, localPosition=list(tm.platform_anchors[i]))
+                MarkerBodyRigid(
+                    bodyNumber=self.o_body, localPosition=list(tm.platform_anchors[i] - self._com)
+                )
             )
             o_c = mbs.AddObject(
                 ObjectConnectorReevingSystemSprings(
@@ -222,29 +297,11 @@ class ElasticPlant:
                     sheavesRadii=[0.0, 0.0],
                 )
             )
-            # drive: command coordinate moving at a set velocity (ramp per chunk)
-            n_c, m_c = _coordinate(mbs, float(u0[i]), 1.0)
-            o_v = mbs.AddObject(
-                ObjectConnectorCoordinate(markerNumbers=[m_ground, m_c], offset=0.0, velocityLevel=True)
-            )
-            # position loop K_v * K_vel as a spring to the command, velocity loop as a damper
-            mbs.AddObject(
-                ObjectConnectorCoordinateSpringDamper(
-                    markerNumbers=[m_c, m_w], stiffness=self.k_pos * self.k_vel, damping=0.0
-                )
-            )
-            damp_to = m_ground if tm.servo_lag else m_c  # velocity feed-forward unless the lag gap is on
-            mbs.AddObject(
-                ObjectConnectorCoordinateSpringDamper(
-                    markerNumbers=[damp_to, m_w], stiffness=0.0, damping=self.k_vel
-                )
-            )
-            # holding force: the cable pulls the drum towards paying out (+u); the drive holds against it
-            self.l_hold.append(mbs.AddLoad(LoadCoordinate(markerNumber=m_w, load=-float(f0[i]))))
-            self.n_winch.append(n_w)
-            self.n_cmd.append(n_c)
             self.o_cable.append(o_c)
-            self.o_cmd.append(o_v)
+
+    def _winch_indices(self, mbs) -> np.ndarray:
+        """ODE2 indices of the winch coordinates u_i (one GetODE2Coordinates call reads all of them)."""
+        return np.asarray(mbs.systemData.GetNodeLTGODE2(self._n_drive_node)[: self.robot.n_cables], dtype=int)
 
     def _settings(self) -> exu.SimulationSettings:
         """Solver settings: generalized-alpha, modified Newton, tolerances of notes/exudyn.md pitfall 1."""
@@ -253,8 +310,11 @@ class ElasticPlant:
         ti.numberOfSteps = 1
         ti.endTime = self.dt
         ti.verboseMode = 0
-        ti.newton.relativeTolerance = 1e-6
-        ti.newton.absoluteTolerance = 1e-6  # notes/exudyn.md pitfall 1: 1e-10 fails at kN forces
+        # notes/exudyn.md pitfall 1: 1e-10 fails at kN forces.  Against 1e-10 / 1e-8 these change the test
+        # line and the fastest training circle by < 1e-5 mm and < 0.001 N (2 ms steps) and save ~30 % of the
+        # Newton iterations; 1e-4 / 1e-3 saves more but lets a 10 ms-step run overshoot by 6 mm
+        ti.newton.relativeTolerance = 1e-5
+        ti.newton.absoluteTolerance = 1e-4
         ti.generalizedAlpha.spectralRadius = 0.8
         s.solution.file.write = False
         s.parallel.numberOfThreads = 1
@@ -280,20 +340,27 @@ class ElasticPlant:
             if not self.true.servo_lag:
                 dv += self.cmd - self._cmd_prev
             self.hold += self.k_vel / self.t_int * dv
-            for i in range(self.m):
-                mbs.SetLoadParameter(self.l_hold[i], "load", float(self.hold[i]))
             self._u_prev = u  # one sensor read serves both uses (same state)
         else:
             self._u_prev = self._winch() if now is None else now.winch
         self._cmd_prev = self.cmd
         target = self.winch_from_commands(np.asarray(enc_cmd_end, float))
         vel = (target - self.cmd) / duration
-        for i in range(self.m):
-            mbs.SetObjectParameter(self.o_cmd[i], "offset", float(vel[i]))
+        # drives (see _add_cables): c_i(tau) = cmd_i + vel_i (tau - t), the clock tau = t
+        m, k = self.m, self._k_drive
+        self._K[:m, m] = -k * vel
+        mbs.SetObjectParameter(self.o_drive, "stiffnessMatrix", self._K)
+        if not self.true.servo_lag:  # velocity feed-forward: the velocity loop tracks dc/dt = vel
+            self._D[:m, m] = -self.k_vel * vel
+            mbs.SetObjectParameter(self.o_drive, "dampingMatrix", self._D)
+        self._force[:m] = k * (self.cmd - vel * self.t) + self.hold
+        mbs.SetObjectParameter(self.o_drive, "forceVector", self._force)
         if self.true.pulley_radius > 0.0:
-            _, pulley = self._paths(self._pose() if now is None else now.pose)
-            for i in range(self.m):
-                mbs.SetObjectParameter(self.o_cable[i], "referenceLength", float(self.l0_home[i] - pulley[i]))
+            # the platform frame of ``now`` (read with it), else read now (state() would draw sensor noise)
+            frame = self._last_frame if now is not None and now is self._last_state else self._frame()
+            l_ref = (self.l0_home - np.array(self._pulley_excess(*frame))).tolist()
+            for i, o in enumerate(self.o_cable):
+                mbs.SetObjectParameter(o, "referenceLength", l_ref[i])
         self.cmd = target
         self._last_chunk = duration
 
@@ -376,36 +443,47 @@ class ElasticPlant:
         return self.state()
 
     # ---------------------------------------------------------------- sensors
+    def _frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """Platform position (3,) [m] (its reference point, not the COM node) and rotation matrix (3, 3)."""
+        mbs, n = self.mbs, self.n_body
+        R = np.asarray(mbs.GetNodeOutput(n, _ROTATION)).reshape(3, 3)
+        return np.asarray(mbs.GetNodeOutput(n, _POSITION)) - R @ self._com, R
+
     def _pose(self) -> np.ndarray:
-        pos = np.asarray(self.mbs.GetNodeOutput(self.n_body, exu.OutputVariableType.Position))
-        R = np.asarray(self.mbs.GetNodeOutput(self.n_body, exu.OutputVariableType.RotationMatrix)).reshape(
-            3, 3
-        )
+        pos, R = self._frame()
         return np.concatenate([pos, euler_xyz_from_matrix(R)])
 
     def _winch(self) -> np.ndarray:
         """Paid-out lengths u [m] (winch coordinates; reference 0, so coordinates = values)."""
-        return np.asarray(self.mbs.systemData.GetODE2Coordinates(), dtype=float)[self._i_winch]
+        return np.asarray(self.mbs.systemData.GetODE2Coordinates())[self._i_winch]
 
     def _tensions(self) -> np.ndarray:
         """True cable tensions [N] (axial spring force of each rope)."""
-        return np.array(
-            [self.mbs.GetObjectOutput(o, exu.OutputVariableType.ForceLocal) for o in self.o_cable]
-        )
+        get = self.mbs.GetObjectOutput
+        return np.array([get(o, _FORCE_LOCAL) for o in self.o_cable])
+
+    _last_state: PlantState | None = None
+    _last_frame: tuple[np.ndarray, np.ndarray] | None = None
 
     def state(self) -> PlantState:
-        mbs, tm = self.mbs, self.true
-        pose = self._pose()
-        vel = np.asarray(mbs.GetNodeOutput(self.n_body, exu.OutputVariableType.Velocity))
+        tm = self.true
+        pos, R = self._last_frame = self._frame()
+        pose = np.concatenate([pos, euler_xyz_from_matrix(R)])
+        mbs, n = self.mbs, self.n_body
+        (wx, wy, wz), (cx, cy, cz) = mbs.GetNodeOutput(n, _OMEGA).tolist(), (R @ self._com).tolist()
+        vel = np.asarray(mbs.GetNodeOutput(n, _VELOCITY)) - np.array(  # reference point: v_com - w x (R com)
+            [wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx]
+        )
         u = self._winch()
         f = self._tensions()
-        enc = self.enc_home + u / tm.drum_scale
-        enc = self.enc_home + np.round((enc - self.enc_home) / self.enc_quantum) * self.enc_quantum
+        q = self.enc_quantum
+        enc = self.enc_home + np.round(u / tm.drum_scale / q) * q
         noise = self.rng.normal(size=self.m) * tm.tension_sigma if tm.tension_sigma > 0 else 0.0
         meas = f * (1.0 + tm.tension_bias) + noise
-        return PlantState(
+        st = self._last_state = PlantState(
             t=self.t, pose=pose, velocity=vel, encoders=enc, tensions=meas, true_tensions=f, winch=u
         )
+        return st
 
 
 class PlantFailure(CdprlError):
