@@ -10,6 +10,7 @@ anchor; u_i = v_i / l_i.  A cable under tension f_i >= 0 pulls the platform alon
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -33,6 +34,16 @@ __all__ = [
 def rotation_matrix(angles: np.ndarray) -> np.ndarray:
     """R = Rx(a) Ry(b) Rz(c) for angles (..., 3) rad -> (..., 3, 3)."""
     angles = np.asarray(angles, dtype=float)
+    if angles.shape == (3,):  # one pose (the plant's and the rollout's per-chunk case): no array ufuncs
+        a, b, c = angles.tolist()
+        ca, sa, cb, sb, cc, sc = math.cos(a), math.sin(a), math.cos(b), math.sin(b), math.cos(c), math.sin(c)
+        return np.array(
+            [
+                [cb * cc, -cb * sc, sb],
+                [ca * sc + sa * sb * cc, ca * cc - sa * sb * sc, -sa * cb],
+                [sa * sc - ca * sb * cc, sa * cc + ca * sb * sc, ca * cb],
+            ]
+        )
     a, b, c = angles[..., 0], angles[..., 1], angles[..., 2]
     ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
     R = np.empty((*angles.shape[:-1], 3, 3))

@@ -88,6 +88,16 @@ class Episode:
 
 def check_guards(robot: Robot, s: PlantState, guards: Guards) -> None:
     """Raise :class:`EpisodeTerminated` with the reason if a guard trips (slack, over-tension, workspace)."""
+    f, m = s.true_tensions, guards.workspace_margin
+    (x, y, z), lo, hi = s.pose[:3].tolist(), robot.workspace_lower.tolist(), robot.workspace_upper.tolist()
+    if (  # fast path (once per chunk): scalar comparisons only
+        f.min() >= guards.slack_n
+        and f.max() <= guards.over_tension_factor * robot.f_max
+        and lo[0] - m <= x <= hi[0] + m
+        and lo[1] - m <= y <= hi[1] + m
+        and lo[2] - m <= z <= hi[2] + m
+    ):
+        return
     if np.min(s.true_tensions) < guards.slack_n:
         raise EpisodeTerminated(f"slack cable {int(np.argmin(s.true_tensions)) + 1} at t = {s.t:.3f} s")
     if np.max(s.true_tensions) > guards.over_tension_factor * robot.f_max:
