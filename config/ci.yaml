@@ -131,7 +131,7 @@ iql:
     actor_exclude_obs: [27, 28, 29]
 
 evaluate:
-  controllers: [open_loop, open_loop_tension, drl]
+  controllers: [open_loop, open_loop_tension, behaviour_max, drl]  # behaviour_max: eq. 14 at m_max (ceiling)
   sets: [val]
   episodes: 1
   fk_max_iter: 100

@@ -173,7 +173,7 @@ iql:                            # Table 1
     actor_exclude_obs: [27, 28, 29]
 
 evaluate:
-  controllers: [open_loop, open_loop_tension, drl]
+  controllers: [open_loop, open_loop_tension, behaviour_max, drl]  # behaviour_max: eq. 14 at m_max (ceiling)
   sets: [val]                   # simulation trajectory sets evaluated (Fig. 8)
   episodes: 1                   # per trajectory, controller, policy and seed (policy mean action)
   fk_max_iter: 100              # forward kinematics (Levenberg-Marquardt), Fig. 11

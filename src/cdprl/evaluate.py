@@ -2,6 +2,11 @@
 
 Each run = (trajectory, controller, policy or none, seed) on the plant; metrics in millimetres:
 RMS and end-point error per axis and in norm, max error norm, mean |action| per axis.
+
+Controllers: ``open_loop``, ``open_loop_tension``, ``drl`` (open loop + a learned policy) and
+``behaviour_max``: open loop + the eq. 14 behaviour policy at the top of the trajectory kind's m range
+without noise, the best compensation the simulation datasets contain (the ceiling of an in-sample
+learner such as IQL on them).
 """
 
 from __future__ import annotations
@@ -21,7 +26,9 @@ from cdprl.robot import load_robot
 from cdprl.rollout import Episode, rollout
 from cdprl.trajectory import trajectory_sets
 
-__all__ = ["METRICS", "episode_metrics", "evaluate", "write_rows"]
+__all__ = ["CONTROLLERS", "METRICS", "behaviour_max", "episode_metrics", "evaluate", "write_rows"]
+
+CONTROLLERS = ("open_loop", "open_loop_tension", "behaviour_max", "drl")
 
 METRICS = (
     "rms_x_mm",
@@ -47,6 +54,12 @@ def episode_metrics(ep: Episode) -> dict[str, float]:
     rms = np.sqrt((e**2).mean(axis=0))
     vals = [*rms, np.sqrt((n**2).mean()), *np.abs(e[-1]), n[-1], n.max(), *act]
     return dict(zip(METRICS, (float(v) for v in vals), strict=True))
+
+
+def behaviour_max(cfg: dict[str, Any], kind: str):
+    """Eq. 14 without noise at m = the top of ``collect.<kind>.m_range`` [s^2]: act = m a_ref [m]."""
+    m = float(cfg["collect"][kind]["m_range"][1])
+    return lambda obs, info: m * np.asarray(info["acc_ref"][:3], float)
 
 
 def evaluate(
@@ -76,10 +89,13 @@ def evaluate(
         pol = load_policy(policy_dir)
         policy_fn = lambda obs, info: pol.act(obs[None].astype(np.float32))[0] * bound  # noqa: E731
         base = Controller(robot, "open_loop")
-    else:
+    elif controller != "behaviour_max":
         base = Controller(robot, controller)
     rows, series = [], {}
     for kind in kinds:
+        if controller == "behaviour_max":
+            policy_fn = behaviour_max(cfg, kind)
+            base = Controller(robot, "open_loop")
         names = sorted(n for n, t in sets.items() if t.kind == kind and t.set in cfg["evaluate"]["sets"])
         for name in names:
             rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7, len(rows)]))

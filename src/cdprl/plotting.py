@@ -43,6 +43,7 @@ COLORS: dict[str, str] = {
     "combined": "#2ca02c",
     "open_loop": "#7f7f7f",
     "open_loop_tension": "#ff7f0e",
+    "behaviour_max": "#8c564b",
     "drl": "#2ca02c",
     "fk": "#9467bd",
 }

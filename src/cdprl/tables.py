@@ -42,10 +42,10 @@ __all__ = [
 ]
 
 METRICS: tuple[str, ...] = ("rms_mm", "end_mm", "max_mm")
-BASELINES: tuple[str, ...] = ("open_loop", "open_loop_tension")
+BASELINES: tuple[str, ...] = ("open_loop", "open_loop_tension", "behaviour_max")
 RESULT_COLUMNS = ("controller", "kind", "metric", "n_seeds", "mean", "ci95", "lo", "hi")
 TABLE1_COLUMNS = ("parameter", "value", "paper")
-_ORDER = ("open_loop", "open_loop_tension", "linear", "circular", "combined")
+_ORDER = ("open_loop", "open_loop_tension", "behaviour_max", "linear", "circular", "combined")
 
 # The paper's Table 1 / §3.5 values (simulation preset), for the reader's side-by-side comparison only.
 PAPER_TABLE1: dict[str, str] = {

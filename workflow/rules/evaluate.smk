@@ -1,4 +1,5 @@
-# Stage "evaluate": the base controllers on the simulation validation trajectories (Fig. 8 baselines).
+# Stage "evaluate": the base controllers on the simulation validation trajectories (Fig. 8 baselines),
+# the best behaviour in the data (behaviour_max), and each policy.
 
 
 rule eval_baseline:
@@ -15,7 +16,7 @@ rule eval_baseline:
     benchmark:
         f"{OUT}/benchmarks/evaluate/{{controller}}.tsv"
     wildcard_constraints:
-        controller="open_loop|open_loop_tension",
+        controller="open_loop|open_loop_tension|behaviour_max",
     conda:
         CONDA_ENV
     params:

@@ -240,7 +240,7 @@ properties:
         description: plant the evaluation runs on (null = plant.mode); flexible_plant ablation = train elastic, evaluate flexible
       controllers:
         type: array
-        items: {enum: [open_loop, open_loop_tension, drl]}
+        items: {enum: [open_loop, open_loop_tension, behaviour_max, drl]}
         minItems: 1
         uniqueItems: true
         default: [open_loop, open_loop_tension, drl]

@@ -9,14 +9,14 @@ from pathlib import Path
 import numpy as np
 
 from cdprl.commands.common import add_config_argument, read_config
-from cdprl.evaluate import evaluate, write_rows
+from cdprl.evaluate import CONTROLLERS, evaluate, write_rows
 from cdprl.io import atomic_path
 from cdprl.provenance import write_sidecar
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_config_argument(p)
-    p.add_argument("--controller", required=True, choices=["open_loop", "open_loop_tension", "drl"])
+    p.add_argument("--controller", required=True, choices=list(CONTROLLERS))
     p.add_argument("--policy", help="policy directory (for --controller drl)")
     p.add_argument("--label", help="row label (default: the controller)")
     p.add_argument("--seed", type=int, default=0)

@@ -25,6 +25,7 @@ from matplotlib.figure import Figure
 from cdprl.errors import CdprlError
 from cdprl.figures.datafile import read_csv, write_csv
 from cdprl.plotting import COLORS, new_figure
+from cdprl.tables import BASELINES
 
 __all__ = ["COLUMNS", "build", "plot"]
 
@@ -79,7 +80,7 @@ def plot(data_path: Path) -> Figure:
                 yerr=e,
                 capsize=2,
                 color=COLORS.get(c),
-                label=c if c in ("open_loop", "open_loop_tension") else f"{c} policy",
+                label=c if c in BASELINES else f"{c} policy",
             )
         ax.set_ylim(bottom=0.0)  # errors are >= 0; a wide CI (few seeds) may reach below
         ax.set_xticks(x, runs, rotation=15)
