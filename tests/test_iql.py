@@ -312,3 +312,58 @@ def test_reward_transform_applied_once():
         resolve_reward_transform(preset("sim", reward_scale=0.04, reward_shift=2.8), (0.04, 2.8))
     with pytest.raises(CdprlError, match="not both"):
         resolve_reward_transform(preset("experiment", reward_scale=2.0), (1.0, 0.0))
+
+
+# ------------------------------------------------------------------------------ hand-written passes
+
+
+@pytest.mark.parametrize("bf16", [False, True])
+def test_hand_written_gradients_match_autograd(monkeypatch, bf16):
+    """The update's hand-written backward passes give autograd's gradients of the three losses."""
+    import cdprl.iql as iql_mod
+
+    got: dict[int, list[torch.Tensor]] = {}
+    monkeypatch.setattr(iql_mod, "adam_step", lambda opt, grads: got.__setitem__(id(opt), grads))
+    iql = IQL(30, 3, IQLConfig(hidden=(32, 32), bf16=bf16))
+    b = _random_batch(n=64)
+    g = torch.Generator().manual_seed(5)
+    q_bar, y, adv = (torch.randn(64, generator=g) for _ in range(3))
+    iql._update_v(b.obs, q_bar)
+    iql._update_q(b.obs, b.act, y)
+    iql._update_policy(b.obs, b.act, 0.3 * adv)
+    c = iql.config
+    w = advantage_weights(0.3 * adv, c.beta, c.beta_convention, c.exp_adv_clip)
+    losses = {
+        iql.v_opt: (iql.v, expectile_loss(q_bar - iql.v(b.obs), c.expectile)),
+        iql.q_opt: (iql.q, (iql.q(b.obs, b.act) - y).square().mean(1).sum()),
+        iql.actor_opt: (iql.actor, -(w * iql.actor.log_prob(b.obs, b.act)).mean()),
+    }
+    for opt, (module, loss) in losses.items():
+        ref = torch.autograd.grad(loss, list(module.parameters()))
+        assert len(got[id(opt)]) == len(ref)
+        for a, e in zip(got[id(opt)], ref, strict=True):
+            # bf16: autograd's backward GEMMs are fp32, ours bf16 math (8-bit mantissa inputs)
+            tol = (2e-2 if bf16 else 1e-6) * float(e.abs().max())
+            torch.testing.assert_close(a, e, rtol=1e-5, atol=tol)
+
+
+def test_adam_step_is_torch_fused_adam():
+    from cdprl.iql import adam_step
+
+    g = torch.Generator().manual_seed(0)
+    params = [
+        torch.randn(4, 3, generator=g, requires_grad=True),
+        torch.randn(3, generator=g, requires_grad=True),
+    ]
+    twins = [p.detach().clone().requires_grad_(True) for p in params]
+    ours, ref = torch.optim.Adam(params, lr=1e-2, fused=True), torch.optim.Adam(twins, lr=1e-2, fused=True)
+    for _ in range(3):
+        grads = [torch.randn(p.shape, generator=g) for p in params]
+        adam_step(ours, grads)
+        for t, gr in zip(twins, grads, strict=True):
+            t.grad = gr.clone()
+        ref.step()
+    for a, e in zip(params, twins, strict=True):
+        assert torch.equal(a, e)
+    for a, e in zip(ours.state_dict()["state"].values(), ref.state_dict()["state"].values(), strict=True):
+        assert all(torch.equal(a[k], e[k]) for k in ("step", "exp_avg", "exp_avg_sq"))

@@ -19,7 +19,6 @@ No method here reads or writes files and :meth:`IQL.update` never synchronises w
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import dataclasses
 import itertools
@@ -68,9 +67,8 @@ class IQLConfig:
     # training part is derived from the dataset's recorded data-stage transform, so it is never applied twice.
     reward_transform: tuple[float, float] | None = None
     # runtime
-    # bfloat16 autocast of the network passes (CPU AMX). Measured (cdprl bench iql): ~1.1x the fp32 speed on
-    # the 2-core box, but V errors ~30x and advantage-gap errors ~5x larger at the experiment's reward scale
-    # (Q ~ 2.8 / (1 - γ)): bf16's 8-bit mantissa cannot resolve advantages of ~0.04 on values of ~100. Off.
+    # bf16: the hidden (256 x 256) layers' GEMMs in oneDNN's bf16 math mode (fp32 in/out, AMX); everything
+    # else fp32. Off: it fails the known-answer gate of `cdprl bench iql` (see cdprl.bench.iql).
     bf16: bool = False
     seed: int = 0
     threads: int = 1  # torch.set_num_threads during training
@@ -185,6 +183,57 @@ def _init_uniform_(t: Tensor, fan_in: int, gen: torch.Generator) -> None:
 
 
 # ------------------------------------------------------------------------------------------ networks
+#
+# Every network is a stack of E >= 1 independent members (E = 2 for the twin critics, 1 otherwise) seen by the
+# training code as layers (W (E, in, out), b (E, 1, out)): detached views that share the parameters' storage
+# (nn.Linear keeps its (out, in) weight for the checkpoints and the policy export). The passes are written out
+# by hand (no autograd graph): one baddbmm per layer forward, two bmm per layer backward, gradients straight
+# into Adam. Everything is float32. With ``bf16`` the hidden (not the first, not the last) layers' GEMMs let
+# oneDNN round their fp32 inputs to bfloat16 and run on AMX, accumulating and writing fp32
+# (torch.backends.mkldnn.matmul.fp32_precision = "bf16" around those calls only); the first layer, the output
+# layer, the activations, losses, targets, advantage weights, gradients and Adam stay fp32.
+
+Layers = list[tuple[Tensor, Tensor]]
+_MATMUL = torch.backends.mkldnn.matmul
+
+
+def _gemm(fn, a: Tensor, b: Tensor, c: Tensor | None, bf16: bool) -> Tensor:
+    """fn(c, a, b) (baddbmm) or fn(a, b) (bmm); with bf16 in oneDNN's bf16 math mode (fp32 in and out)."""
+    if not bf16:
+        return fn(a, b) if c is None else fn(c, a, b)
+    prev = _MATMUL.fp32_precision
+    _MATMUL.fp32_precision = "bf16"
+    try:
+        return fn(a, b) if c is None else fn(c, a, b)
+    finally:
+        _MATMUL.fp32_precision = prev
+
+
+def _forward(layers: Layers, x: Tensor, bf16: bool, cache: list | None = None) -> Tensor:
+    """Members' outputs (E, B, out) for an input (B, in) shared by all; ``cache`` collects layer inputs."""
+    n = len(layers)
+    h = x.unsqueeze(0).expand(layers[0][0].shape[0], -1, -1)
+    for i, (w, b) in enumerate(layers):
+        if cache is not None:
+            cache.append(h)
+        z = _gemm(torch.baddbmm, h, w, b, bf16 and 0 < i < n - 1)
+        if i == n - 1:
+            return z
+        h = torch.relu(z)
+    raise AssertionError("unreachable")
+
+
+def _backward(layers: Layers, cache: list, dz: Tensor, bf16: bool) -> list[tuple[Tensor, Tensor]]:
+    """(dW (E, in, out), db (E, 1, out)) per layer from dL/d(output) (E, B, out) and the forward's cache."""
+    n = len(cache)
+    grads = []
+    for i in range(n - 1, -1, -1):
+        low = bf16 and 0 < i < n - 1
+        grads.append((_gemm(torch.bmm, cache[i].transpose(1, 2), dz, None, low), dz.sum(1, keepdim=True)))
+        if i > 0:  # ReLU backward: the layer input is relu(z), > 0 exactly where z > 0
+            dh = _gemm(torch.bmm, dz, layers[i][0].transpose(1, 2), None, low)
+            dz = torch.ops.aten.threshold_backward(dh, cache[i], 0.0)
+    return grads[::-1]
 
 
 class MLP(nn.Module):
@@ -196,11 +245,20 @@ class MLP(nn.Module):
         for layer in self.layers:
             _init_uniform_(layer.weight, layer.in_features, gen)
             _init_uniform_(layer.bias, layer.in_features, gen)
+        self.hidden_bf16 = False
+
+    def views(self, detach: bool = True) -> Layers:
+        """Layers as (W (1, in, out), b (1, 1, out)) views of the parameters; detached: no autograd."""
+        ps = [(m.weight, m.bias) for m in self.layers]
+        ps = [(w.detach(), b.detach()) for w, b in ps] if detach else ps
+        return [(w.t().unsqueeze(0), b.view(1, 1, -1)) for w, b in ps]
+
+    def grads(self, g: list[tuple[Tensor, Tensor]]) -> list[Tensor]:
+        """Per-parameter gradients (parameters() order) from :func:`_backward`'s layer gradients."""
+        return [t for dw, db in g for t in (dw[0].t().contiguous(), db.view(-1))]
 
     def forward(self, x: Tensor) -> Tensor:
-        for layer in self.layers[:-1]:
-            x = torch.relu(layer(x))
-        return self.layers[-1](x)
+        return _forward(self.views(detach=False), x, self.hidden_bf16)[0]
 
 
 class GaussianPolicy(nn.Module):
@@ -250,16 +308,17 @@ class TwinQ(nn.Module):
         sizes = [obs_dim + act_dim, *hidden, 1]
         self.n = n
         self.layers = nn.ModuleList(EnsembleLinear(n, a, b, gen) for a, b in itertools.pairwise(sizes))
+        self.hidden_bf16 = False
+
+    def views(self, detach: bool = True) -> Layers:
+        return [(m.weight.detach(), m.bias.detach()) if detach else (m.weight, m.bias) for m in self.layers]
+
+    def grads(self, g: list[tuple[Tensor, Tensor]]) -> list[Tensor]:
+        return [t for pair in g for t in pair]
 
     def forward(self, obs: Tensor, act: Tensor) -> Tensor:
         x = torch.cat([obs, act], dim=-1)
-        first = self.layers[0]
-        # the input is shared: one (B, in) @ (in, E*out) matmul instead of E copies of the input
-        w = first.weight.permute(1, 0, 2).reshape(x.shape[-1], -1)
-        h = (x @ w).view(x.shape[0], self.n, -1).transpose(0, 1) + first.bias
-        for layer in self.layers[1:]:
-            h = layer(torch.relu(h))
-        return h.squeeze(-1)
+        return _forward(self.views(detach=False), x, self.hidden_bf16).squeeze(-1)
 
 
 class ValueFunction(nn.Module):
@@ -283,6 +342,43 @@ class Batch(NamedTuple):
     next_obs: Tensor
 
 
+@torch.no_grad()
+def adam_step(opt: torch.optim.Adam, grads: list[Tensor]) -> None:
+    """``opt.step()`` with ``grads`` for its parameters (one group), without its Python overhead.
+
+    The same kernel and state as ``torch.optim.Adam(fused=True).step()`` (so checkpoints are unchanged):
+    state steps incremented, then ``torch._fused_adam_``.
+    """
+    group = opt.param_groups[0]
+    params = group["params"]
+    states = [opt.state[p] for p in params]
+    if not states[0]:
+        for p, s in zip(params, states, strict=True):
+            s["step"] = torch.zeros((), dtype=torch.float32)
+            s["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+            s["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+    steps = [s["step"] for s in states]
+    torch._foreach_add_(steps, 1)
+    beta1, beta2 = group["betas"]
+    torch._fused_adam_(
+        params,
+        grads,
+        [s["exp_avg"] for s in states],
+        [s["exp_avg_sq"] for s in states],
+        [],
+        steps,
+        amsgrad=False,
+        lr=group["lr"],
+        beta1=beta1,
+        beta2=beta2,
+        weight_decay=group["weight_decay"],
+        eps=group["eps"],
+        maximize=False,
+        grad_scale=None,
+        found_inf=None,
+    )
+
+
 # ------------------------------------------------------------------------------------------ algorithm
 
 
@@ -300,6 +396,9 @@ class IQL:
         self.q = TwinQ(obs_dim, act_dim, h, gen)
         self.v = ValueFunction(obs_dim, h, gen)
         self.q_target = copy.deepcopy(self.q).requires_grad_(False)
+        self.bf16 = bool(config.bf16)
+        for m in (self.actor.net, self.q, self.q_target, self.v.net):
+            m.hidden_bf16 = self.bf16
         self.obs_mean = torch.zeros(obs_dim) if obs_mean is None else obs_mean.float().clone()
         self.obs_std = torch.ones(obs_dim) if obs_std is None else obs_std.float().clone()
         adam = dict(fused=True)
@@ -308,44 +407,63 @@ class IQL:
         self.v_opt = torch.optim.Adam(self.v.parameters(), lr=config.value_lr, **adam)
         self._q_params = list(self.q.parameters())
         self._qt_params = list(self.q_target.parameters())
+        # detached views of the parameters (they follow in-place updates and load_state_dict)
+        self._views = {"actor": self.actor.net.views(), "q": self.q.views(), "v": self.v.net.views()}
+        self._views["q_target"] = self.q_target.views()
         self.step = 0  # gradient steps done (host-side counter: no sync)
 
-    def _autocast(self) -> contextlib.AbstractContextManager:
-        return torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.config.bf16)
+    def _v(self, obs: Tensor, cache: list | None = None) -> Tensor:
+        return _forward(self._views["v"], obs, self.bf16, cache)[0, :, 0]
 
-    # --- the three losses -------------------------------------------------------------------------
+    # --- the three losses (hand-written gradients; see the module docstring for the losses) -----------
+    @torch.no_grad()
     def _update_v(self, obs: Tensor, q_target: Tensor) -> tuple[Tensor, Tensor]:
         """One Adam step on L_V = E[L2_τ(Q̄ − V(s))]; returns (loss, V(s) before the step), both detached."""
-        with self._autocast():
-            v = self.v(obs).float()
-        loss = expectile_loss(q_target - v, self.config.expectile)
-        self.v_opt.zero_grad(set_to_none=True)
-        loss.backward()
-        self.v_opt.step()
-        return loss.detach(), v.detach()
+        tau = self.config.expectile
+        cache: list = []
+        v = self._v(obs, cache)
+        u = q_target.detach() - v
+        weight = torch.where(u < 0, 1.0 - tau, tau)
+        loss = (weight * u.square()).mean()
+        dv = weight.mul_(u).mul_(-2.0 / u.shape[0])  # dL/dV
+        adam_step(
+            self.v_opt, self.v.net.grads(_backward(self._views["v"], cache, dv.view(1, -1, 1), self.bf16))
+        )
+        return loss, v
 
+    @torch.no_grad()
     def _update_q(self, obs: Tensor, act: Tensor, y: Tensor) -> tuple[Tensor, Tensor]:
         """Adam step on L_Q = Σ_i mean((Q_i(s, a) − y)²), y = r + γ (1 − d) V(s'); returns (loss, Q)."""
-        with self._autocast():
-            q = self.q(obs, act).float()
-        loss = (q - y).square().mean(dim=1).sum()
-        self.q_opt.zero_grad(set_to_none=True)
-        loss.backward()
-        self.q_opt.step()
-        return loss.detach(), q.detach()
+        cache: list = []
+        q = _forward(self._views["q"], torch.cat([obs, act], dim=-1), self.bf16, cache).squeeze(-1)
+        err = q - y
+        loss = err.square().mean(dim=1).sum()
+        dq = err.mul(2.0 / err.shape[1])
+        adam_step(self.q_opt, self.q.grads(_backward(self._views["q"], cache, dq.unsqueeze(-1), self.bf16)))
+        return loss, q
 
+    @torch.no_grad()
     def _update_policy(self, obs: Tensor, act: Tensor, adv: Tensor) -> tuple[Tensor, Tensor]:
         """One Adam step on L_π = −E[w(A) log π(a|s)] with detached weights; returns (loss, weights)."""
-        c = self.config
+        c, pi = self.config, self.actor
         w = advantage_weights(adv.detach(), c.beta, c.beta_convention, c.exp_adv_clip)
-        with self._autocast():
-            logp = self.actor.log_prob(obs, act)
+        cache: list = []
+        mean = torch.tanh(_forward(self._views["actor"], obs, self.bf16, cache)[0])
+        log_std = pi.log_std.detach()
+        ls = log_std.clamp(pi.log_std_min, pi.log_std_max)
+        inv_std = torch.exp(-ls)
+        z = (act - mean) * inv_std
+        logp = (-0.5 * z.square() - ls - 0.5 * math.log(2 * math.pi)).sum(-1)
         loss = -(w * logp).mean()
-        self.actor_opt.zero_grad(set_to_none=True)
-        loss.backward()
-        self.actor_opt.step()
-        return loss.detach(), w
+        g = w.mul(-1.0 / w.shape[0]).unsqueeze(-1)  # dL/dlogπ, (B, 1)
+        d_ls = (g * (z.square() - 1.0)).sum(0)
+        d_log_std = d_ls * ((log_std >= pi.log_std_min) & (log_std <= pi.log_std_max))
+        d_f = (g * z * inv_std) * (1.0 - mean.square())  # through tanh
+        grads = pi.net.grads(_backward(self._views["actor"], cache, d_f.unsqueeze(0), self.bf16))
+        adam_step(self.actor_opt, [d_log_std, *grads])  # parameters(): log_std first
+        return loss, w
 
+    @torch.no_grad()
     def update(self, batch: Batch) -> dict[str, Tensor]:
         """One gradient step in ``config.update_order``; returns detached scalar tensors (no host sync).
 
@@ -354,19 +472,17 @@ class IQL:
         c = self.config
         obs, act, rew, mask, next_obs = batch
         policy_step = self.step % c.policy_update_period == 0
-        with torch.no_grad(), self._autocast():
-            q_bar = self.q_target(obs, act).float().amin(dim=0)  # Q̄(s, a) = min_i Q_target,i
+        sa = torch.cat([obs, act], dim=-1)
+        q_bar = _forward(self._views["q_target"], sa, self.bf16).amin(dim=0)[:, 0]  # Q̄ = min_i Q_target,i
         if c.update_order == "rlkit":  # all from pre-update parameters
-            with torch.no_grad(), self._autocast():
-                next_v = self.v(next_obs).float()
+            next_v = self._v(next_obs)
             v_loss, v = self._update_v(obs, q_bar)
         else:  # jax: V step first; actor and Q target use the new V
             v_loss, v = self._update_v(obs, q_bar)
-            with torch.no_grad(), self._autocast():
-                if policy_step:
-                    v, next_v = self.v(torch.cat([obs, next_obs])).float().chunk(2)
-                else:
-                    next_v = self.v(next_obs).float()
+            if policy_step:
+                v, next_v = self._v(torch.cat([obs, next_obs])).chunk(2)
+            else:
+                next_v = self._v(next_obs)
         out = {"v_loss": v_loss, "v_mean": v.mean(), "adv_mean": (q_bar - v).mean()}
         if policy_step:
             out["policy_loss"], w = self._update_policy(obs, act, q_bar - v)
