@@ -15,6 +15,11 @@ The paper's table (Chen et al., Table 1 and §4.1) is in :data:`PRESETS`.
 Rewards in a batch are the training rewards (see :func:`resolve_reward_transform`); observations in a batch
 are already normalised with ``(obs − obs_mean) / obs_std`` (the training loop normalises the dataset once).
 No method here reads or writes files and :meth:`IQL.update` never synchronises with the host.
+
+Speed (issue #5): :meth:`IQL.update` builds no autograd graph. The forward passes keep each layer's input,
+the backward passes and the three loss gradients are written out (tests/test_iql.py checks them against
+autograd), and Adam runs as ``torch._fused_adam_`` on the optimizers' own state (:func:`adam_step`). The
+modules' ``forward`` are the same passes and stay differentiable (evaluation, tests, policy export).
 """
 
 from __future__ import annotations
