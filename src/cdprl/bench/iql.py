@@ -3,16 +3,25 @@
 Workload (both libraries): obs 30 / act 3, ~100k synthetic transitions, batch 512, 2 x 256 ReLU MLPs, two
 threads, CPU. Ours runs the ``sim`` preset (policy update every 3rd step, as the paper's simulation training);
 d3rlpy's IQL has no policy-update delay (actor every step), sampling from its own replay buffer as ``fit``
-does. Blocks of steps alternate between the contenders so both see the same machine load; the medians of
-the blocks are reported (the 2 cores are shared with other work: single blocks vary).
+does, so ``steps_per_s_policy_every_step`` (ours with the actor every step too) is also reported: the
+like-for-like figure. Blocks of steps alternate between the contenders so all see the same machine load; the
+medians of the blocks are reported (the 2 cores are shared with other work: single blocks vary).
+
+``gflop_per_step`` counts the GEMMs of one ``sim`` step (forward and backward of every network, policy every
+3rd step); ``fp32_gemm_cap_steps_per_s`` times exactly those GEMMs alone (torch.baddbmm / bmm, fp32, the same
+threads): no fp32 implementation of this workload can run faster on the machine.
 
 The paper's figure ``paper_t4_s_per_epoch`` = 5.4 s per 600-step epoch on a Tesla T4 (Chen et al., §4.3)
 is quoted, not measured.
 
-bf16 check (known answers, fp32 vs bf16 autocast, same seeds): the one-state bandit of tests/test_iql.py
-(μ* = 0.5 tanh(β/2)) and a 4-state chain with the experiment's reward scale, r ∈ {2.8, 2.84}, γ = 0.99,
-τ = 0.85, where the true advantage gap Q(s, a+) − Q(s, a−) is 0.04 and
-V_k = (2.8 + 0.04 τ)(1 − γ^(4−k))/(1 − γ).
+bf16 (``IQLConfig.bf16``: the hidden 256 x 256 layers' GEMMs in oneDNN's bf16 math mode, fp32 in and out,
+everything else fp32) is timed and checked against known answers, fp32 vs bf16, same seeds: the one-state
+bandit of tests/test_iql.py (μ* = 0.5 tanh(β/2)) and a 4-state chain with the experiment's reward scale,
+r ∈ {2.8, 2.84}, γ = 0.99, τ = 0.85, where the true advantage gap Q(s, a+) − Q(s, a−) is 0.04 and
+V_k = (2.8 + 0.04 τ)(1 − γ^(4−k))/(1 − γ). ``bf16_quality_gate`` holds when every bf16 error is at most 1.5x
+the fp32 one; bf16 could be the default only then. Measured (4 seeds, hidden 32): V error 0.015 vs 0.0055,
+gap error 0.0076 vs 0.0037, bandit μ error 0.0017 vs 0.0003 — it fails, so training stays fp32. (bf16
+*autocast*, tried before, cast the output layer too: V error 0.198 vs 0.006, at only 1.08x the speed.)
 """
 
 from __future__ import annotations
@@ -39,8 +48,15 @@ THREADS, BATCH, HIDDEN = 2, 512, (256, 256)
 BLOCKS, OURS_STEPS, D3_STEPS = 4, 150, 40
 
 
-def _ours(data: Data, bf16: bool):
-    cfg = preset("sim", threads=THREADS, batch_size=BATCH, hidden=HIDDEN, bf16=bf16)
+def _ours(data: Data, bf16: bool, policy_update_period: int = 3):
+    cfg = preset(
+        "sim",
+        threads=THREADS,
+        batch_size=BATCH,
+        hidden=HIDDEN,
+        bf16=bf16,
+        policy_update_period=policy_update_period,
+    )
     iql = IQL(data.obs_dim, data.act_dim, cfg, data.obs_mean, data.obs_std)
     gen = torch.Generator().manual_seed(0)
 
@@ -84,6 +100,42 @@ def _d3rlpy(arrays: dict[str, np.ndarray]):
     return steps, d3rlpy.__version__
 
 
+def _gemm_cap(obs_dim: int, act_dim: int):
+    """(GFLOP per sim step, fn(n) running only that step's GEMMs n times) — the fp32 matmul ceiling."""
+    b, h = BATCH, HIDDEN[0]
+    g = torch.Generator().manual_seed(0)
+
+    def r(*shape: int) -> torch.Tensor:
+        return torch.randn(*shape, generator=g)
+
+    def net(e: int, i: int, o: int, train: bool) -> tuple[list, list]:
+        fwd = [(r(e, 1, h), r(e, b, i), r(e, i, h)), (r(e, 1, h), r(e, b, h), r(e, h, h))]
+        fwd.append((r(e, 1, o), r(e, b, h), r(e, h, o)))
+        bwd = [(r(e, h, b), r(e, b, o)), (r(e, b, o), r(e, o, h)), (r(e, h, b), r(e, b, h))]
+        bwd += [(r(e, b, h), r(e, h, h)), (r(e, i, b), r(e, b, h))]
+        return fwd, bwd if train else []
+
+    oa = obs_dim + act_dim
+    every = [net(2, oa, 1, False), net(1, obs_dim, 1, True), net(1, obs_dim, 1, False), net(2, oa, 1, True)]
+    third = [net(1, obs_dim, 1, False), net(1, obs_dim, act_dim, True)]  # policy steps: V(s) and the actor
+
+    def flops(nets: list) -> int:
+        fl = sum(2 * x.shape[0] * x.shape[1] * x.shape[2] * w.shape[2] for f, _ in nets for _, x, w in f)
+        return fl + sum(
+            2 * a.shape[0] * a.shape[1] * a.shape[2] * c.shape[2] for _, bw in nets for a, c in bw
+        )
+
+    def steps(n: int) -> None:
+        for k in range(n):
+            for fwd, bwd in every + third if k % 3 == 0 else every:
+                for c, x, w in fwd:
+                    torch.baddbmm(c, x, w)
+                for a, c in bwd:
+                    torch.bmm(a, c)
+
+    return (flops(every) + flops(third) / 3) / 1e9, steps
+
+
 def _rate(fn, n: int) -> float:
     t = time.perf_counter()
     fn(n)
@@ -113,7 +165,7 @@ def bf16_quality() -> dict[str, float]:
     chain = {"obs": eye[s], "act": (2 * r01 - 1)[:, None], "rew": 2.8 + 0.04 * r01}
     chain.update(mask=(s != k - 1).float(), next_obs=eye[(s + 1) % k])
     v_true = (2.8 + 0.04 * tau) * (1 - gamma ** (k - np.arange(k))) / (1 - gamma)
-    for tag, bf16 in (("fp32", False), ("bf16", True)):
+    for tag, bf16 in (("fp32", False), ("bf16", True)):  # bf16: IQLConfig.bf16 (hidden-layer GEMMs)
         cfg = IQLConfig(**small, policy_lr=3e-3, value_lr=3e-3, bf16=bf16)
         iql = IQL(1, 1, cfg)
         _fit(iql, bandit, 1000, full=True)
@@ -145,16 +197,18 @@ def run() -> dict[str, Any]:
             write_dataset(path, arrays, infos, attrs, compression=None)
             ds = read_dataset(path)
         data = Data(ds, preset("sim"))
-        ours, ours_bf16 = _ours(data, False), _ours(data, True)
+        ours, ours_bf16, ours_pi1 = _ours(data, False), _ours(data, True), _ours(data, False, 1)
         d3, d3_version = _d3rlpy(arrays)
+        gflop, gemms = _gemm_cap(data.obs_dim, data.act_dim)
         load0 = os.getloadavg()[0]
-        for fn in (ours, ours_bf16, d3):
-            fn(10)  # warm-up (allocator, thread pool)
-        rates: dict[str, list[float]] = {"ours": [], "bf16": [], "d3rlpy": []}
+        for fn in (ours, ours_bf16, ours_pi1, d3, gemms):
+            fn(30)  # warm-up (allocator, thread pool, oneDNN primitives)
+        contenders = {"ours": ours, "d3rlpy": d3, "bf16": ours_bf16, "pi1": ours_pi1, "gemm": gemms}
+        n_steps = {"d3rlpy": D3_STEPS, "gemm": OURS_STEPS // 2}
+        rates: dict[str, list[float]] = {k: [] for k in contenders}
         for _ in range(BLOCKS):
-            rates["ours"].append(_rate(ours, OURS_STEPS))
-            rates["d3rlpy"].append(_rate(d3, D3_STEPS))
-            rates["bf16"].append(_rate(ours_bf16, OURS_STEPS))
+            for k, fn in contenders.items():
+                rates[k].append(_rate(fn, n_steps.get(k, OURS_STEPS)))
         load1 = os.getloadavg()[0]
     finally:
         torch.set_num_threads(threads)
@@ -170,8 +224,14 @@ def run() -> dict[str, Any]:
         "paper_scale_minutes": round(300 * 600 / sps / 60, 1),
         "ours_s_per_epoch": round(600 / sps, 2),
         "paper_t4_s_per_epoch": PAPER_T4_S_PER_EPOCH,
+        "steps_per_s_policy_every_step": round(med["pi1"], 1),
+        "speedup_vs_d3rlpy_policy_every_step": round(med["pi1"] / med["d3rlpy"], 2),
+        "gflop_per_step": round(gflop, 3),
+        "fp32_gemm_cap_steps_per_s": round(med["gemm"], 1),
+        "fp32_gemm_cap_paper_scale_minutes": round(300 * 600 / med["gemm"] / 60, 1),
         "bf16_steps_per_s": round(med["bf16"], 1),
         "bf16_speedup_vs_fp32": round(med["bf16"] / sps, 2),
+        "bf16_paper_scale_minutes": round(300 * 600 / med["bf16"] / 60, 1),
         "d3rlpy_version": d3_version,
         "torch_version": torch.__version__,
         "threads": THREADS,
@@ -180,5 +240,10 @@ def run() -> dict[str, Any]:
         "loadavg_1min_start_end": [round(load0, 2), round(load1, 2)],
         "malloc_tuned": malloc_tuned,
     }
-    res.update({k: round(v, 5) for k, v in bf16_quality().items()})
+    quality = bf16_quality()
+    res.update({k: round(v, 5) for k, v in quality.items()})
+    res["bf16_quality_gate"] = all(
+        quality[k.replace("_fp32", "_bf16")] <= 1.5 * v for k, v in quality.items() if k.endswith("_fp32")
+    )
+    res["bf16_is_default"] = IQLConfig().bf16
     return res
