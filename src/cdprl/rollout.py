@@ -88,26 +88,16 @@ class Episode:
 
 def check_guards(robot: Robot, s: PlantState, guards: Guards) -> None:
     """Raise :class:`EpisodeTerminated` with the reason if a guard trips (slack, over-tension, workspace)."""
-    f, m = s.true_tensions, guards.workspace_margin
-    (x, y, z), lo, hi = s.pose[:3].tolist(), robot.workspace_lower.tolist(), robot.workspace_upper.tolist()
-    if (  # fast path (once per chunk): scalar comparisons only
-        f.min() >= guards.slack_n
-        and f.max() <= guards.over_tension_factor * robot.f_max
-        and lo[0] - m <= x <= hi[0] + m
-        and lo[1] - m <= y <= hi[1] + m
-        and lo[2] - m <= z <= hi[2] + m
-    ):
-        return
-    if np.min(s.true_tensions) < guards.slack_n:
-        raise EpisodeTerminated(f"slack cable {int(np.argmin(s.true_tensions)) + 1} at t = {s.t:.3f} s")
-    if np.max(s.true_tensions) > guards.over_tension_factor * robot.f_max:
+    f, m = s.true_tensions, guards.workspace_margin  # scalar checks: this runs once per chunk
+    f_min, f_max = f.min(), f.max()
+    if f_min < guards.slack_n:
+        raise EpisodeTerminated(f"slack cable {int(np.argmin(f)) + 1} at t = {s.t:.3f} s")
+    if f_max > guards.over_tension_factor * robot.f_max:
         raise EpisodeTerminated(
-            f"over-tension on cable {int(np.argmax(s.true_tensions)) + 1} "
-            f"({np.max(s.true_tensions):.0f} N) at t = {s.t:.3f} s"
+            f"over-tension on cable {int(np.argmax(f)) + 1} ({f_max:.0f} N) at t = {s.t:.3f} s"
         )
-    lo = robot.workspace_lower[:3] - guards.workspace_margin
-    hi = robot.workspace_upper[:3] + guards.workspace_margin
-    if np.any(s.pose[:3] < lo) or np.any(s.pose[:3] > hi):
+    lo, hi = robot.workspace_lower.tolist(), robot.workspace_upper.tolist()
+    if not all(lo[i] - m <= x <= hi[i] + m for i, x in enumerate(s.pose[:3].tolist())):
         raise EpisodeTerminated(f"left the workspace at t = {s.t:.3f} s")
 
 
