@@ -48,7 +48,8 @@ def test_behaviour_max_is_eq14_at_the_top_of_m_range():
     fn = behaviour_max(cfg, "linear")
     acc = np.array([0.5, -0.25, 0.1, 0.0, 0.0, 0.0])
     m = cfg["collect"]["linear"]["m_range"][1]
-    np.testing.assert_allclose(fn(np.zeros(30), {"acc_ref": acc}), m * acc[:3])
+    info = {"acc_ref": acc, "dx_ref": np.zeros(6), "homing": False}  # the rollout's policy info
+    np.testing.assert_allclose(fn(np.zeros(30), info), m * acc[:3])
 
 
 @pytest.mark.timeout(300)

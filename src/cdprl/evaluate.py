@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from cdprl.behaviour import SimBehaviour
 from cdprl.collect import plant_class, plant_truth, sim_timing
 from cdprl.control import Controller
 from cdprl.errors import CdprlError
@@ -57,9 +58,12 @@ def episode_metrics(ep: Episode) -> dict[str, float]:
 
 
 def behaviour_max(cfg: dict[str, Any], kind: str):
-    """Eq. 14 without noise at m = the top of ``collect.<kind>.m_range`` [s^2]: act = m a_ref [m]."""
+    """Eq. 14 without noise at m = the top of ``collect.<kind>.m_range`` [s^2] (act = m a_ref [m]), as a
+    rollout policy: the collection's :class:`SimBehaviour` with a one-point m range and eta = 0."""
     m = float(cfg["collect"][kind]["m_range"][1])
-    return lambda obs, info: m * np.asarray(info["acc_ref"][:3], float)
+    b = SimBehaviour((m, m), eta=0.0)
+    b.reset(np.random.default_rng(0))  # nothing random is drawn: m is fixed, eta is 0
+    return lambda obs, info: b(info["acc_ref"], info["dx_ref"], info["homing"])
 
 
 def evaluate(
@@ -80,6 +84,10 @@ def evaluate(
     bound = float(cfg["mdp"]["action_bound_m"])
     mode = cfg["evaluate"].get("plant_mode") or cfg["plant"]["mode"]
     plant_cls = plant_class({"plant": {**cfg["plant"], "mode": mode}})
+    if controller not in CONTROLLERS:
+        raise CdprlError(f"evaluate: unknown controller '{controller}' (choose from {list(CONTROLLERS)})")
+    # compensated controllers (drl, behaviour_max) run on the open-loop base controller (eq. 16-17)
+    base = Controller(robot, controller if controller.startswith("open_loop") else "open_loop")
     policy_fn = None
     if controller == "drl":
         if policy_dir is None:
@@ -88,14 +96,10 @@ def evaluate(
 
         pol = load_policy(policy_dir)
         policy_fn = lambda obs, info: pol.act(obs[None].astype(np.float32))[0] * bound  # noqa: E731
-        base = Controller(robot, "open_loop")
-    elif controller != "behaviour_max":
-        base = Controller(robot, controller)
     rows, series = [], {}
     for kind in kinds:
         if controller == "behaviour_max":
             policy_fn = behaviour_max(cfg, kind)
-            base = Controller(robot, "open_loop")
         names = sorted(n for n, t in sets.items() if t.kind == kind and t.set in cfg["evaluate"]["sets"])
         for name in names:
             rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7, len(rows)]))
