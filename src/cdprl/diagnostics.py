@@ -1,12 +1,13 @@
 """Diagnostic: filtered behaviour cloning, to tell a learning problem from a closed-loop problem.
 
 Clone the best episodes of a simulation dataset (per training trajectory, the ``keep`` fraction with the
-smallest RMS tracking error, i.e. the largest useful eq. 14 coefficient m) with a 2 x 256 MLP by
-mean-squared error, then run the clone in closed loop on every training and validation trajectory of that
-kind. If the clone fits the data almost exactly and still drifts in closed loop, the policy *input* is the
-problem, not IQL. ``exclude`` hides observation columns from the clone (27-29: the action to be performed,
-state part 5), as ``IQLConfig.actor_exclude_obs`` does for the IQL policy (README, "Does the learned
-compensation beat open loop?").
+smallest RMS tracking error, i.e. the largest useful eq. 14 coefficient m) with the IQL policy's mean
+network (2 x 256 MLP, tanh; the same observation normalisation) by mean-squared error, then run the clone
+in closed loop on every training and validation trajectory of that kind. If the clone fits the data almost
+exactly and still drifts in closed loop, the policy *input* is the problem, not IQL. ``exclude`` hides
+observation columns from the clone (27-29: the action to be performed, state part 5), as
+``IQLConfig.actor_exclude_obs`` does for the IQL policy (README, "Does the learned compensation beat
+open loop?").
 """
 
 from __future__ import annotations
@@ -20,8 +21,10 @@ from cdprl.collect import plant_truth, sim_timing
 from cdprl.control import Controller
 from cdprl.dataset import Dataset
 from cdprl.evaluate import episode_metrics
+from cdprl.iql import MLP
 from cdprl.robot import load_robot
 from cdprl.rollout import rollout
+from cdprl.training import observation_normalisation
 from cdprl.trajectory import trajectory_sets
 
 __all__ = ["best_episodes", "filtered_bc"]
@@ -54,28 +57,21 @@ def filtered_bc(
     exclude: tuple[int, ...] = (),
     steps: int = 4000,
     seed: int = 0,
+    hidden: tuple[int, ...] = (256, 256),
+    eps: float = 1e-3,
 ) -> dict[str, Any]:
     """Fit the clone, roll it out; returns the fit (MSE, action variance) and per-trajectory rows [mm]."""
     cols = [i for i in range(ds.obs_dim) if i not in set(exclude)]
     sel = np.isin(ds.episode_ids, best_episodes(ds, keep))
-    x = ds.observations[sel][:, cols].astype(np.float64)
-    mu, sd = x.mean(0), x.std(0)
-    sd = np.where(sd < 1e-3, 1.0, sd)  # constant features centred only (as cdprl.training)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
         gen = torch.Generator().manual_seed(seed)
-        torch.manual_seed(seed)
-        xt = torch.tensor((x - mu) / sd, dtype=torch.float32)
-        yt = torch.tensor(ds.actions[sel], dtype=torch.float32)
-        net = torch.nn.Sequential(
-            torch.nn.Linear(len(cols), 256),
-            torch.nn.ReLU(),
-            torch.nn.Linear(256, 256),
-            torch.nn.ReLU(),
-            torch.nn.Linear(256, ds.act_dim),
-            torch.nn.Tanh(),
-        )
+        x = torch.from_numpy(ds.observations[sel][:, cols])
+        mu, sd = observation_normalisation(x, eps)  # the IQL policy's normalisation
+        xt, yt = (x - mu) / sd, torch.from_numpy(ds.actions[sel])
+        mlp = MLP([len(cols), *hidden, ds.act_dim], gen)
+        net = torch.nn.Sequential(mlp, torch.nn.Tanh())  # the IQL policy's mean network
         opt = torch.optim.Adam(net.parameters(), 1e-3)
         for _ in range(steps):
             b = torch.randint(len(xt), (512,), generator=gen)
@@ -88,20 +84,18 @@ def filtered_bc(
         robot = load_robot(cfg["robot"])
         truth, sets = plant_truth(cfg, robot), trajectory_sets(cfg, robot)
         bound = float(cfg["mdp"]["action_bound_m"])
-        ol = Controller(robot, "open_loop")
+        ol, timing = Controller(robot, "open_loop"), sim_timing(cfg, kind)
 
         @torch.no_grad()
         def clone(obs: np.ndarray, info: dict) -> np.ndarray:
-            z = torch.tensor((obs[cols] - mu) / sd, dtype=torch.float32)[None]
-            return net(z)[0].numpy().astype(np.float64) * bound
+            z = (torch.from_numpy(obs[cols].astype(np.float32)) - mu) / sd
+            return net(z[None])[0].numpy().astype(np.float64) * bound
 
         rows = []
         names = sorted(n for n, t in sets.items() if t.kind == kind and t.set in ("train", "val"))
         for name in names:
             run = [
-                rollout(
-                    robot, truth, sets[name], ol, p, sim_timing(cfg, kind), np.random.default_rng(0), bound
-                )
+                rollout(robot, truth, sets[name], ol, p, timing, np.random.default_rng(0), bound)
                 for p in (None, clone)
             ]
             m0, m1 = (episode_metrics(e) for e in run)

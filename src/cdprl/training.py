@@ -59,6 +59,18 @@ _POLICY_KEYS = ("policy_loss", "weight_mean")
 _SAMPLE_STREAM, _EVAL_STREAM = 0x5A3D, 0xE7A1
 
 
+def observation_normalisation(obs: Tensor, eps: float) -> tuple[Tensor, Tensor]:
+    """(mean, std) of observations (N, d) as float32; std + eps, and 1 for a feature with std < eps.
+
+    A feature (nearly) constant in the data is centred, not scaled: dividing it by eps would turn a 1e-3
+    deviation at run time into a unit one (e.g. the z action of the in-plane circles, which fed back
+    through the "action to be performed" state and drove policies to the bound).
+    """
+    obs = obs.double()
+    std = obs.std(0)
+    return obs.mean(0).float(), torch.where(std < eps, 1.0, std + eps).float()
+
+
 class Data:
     """The dataset as one float32 tensor table [obs | act | rew | mask | next_obs] for one-gather sampling."""
 
@@ -66,12 +78,7 @@ class Data:
         self.obs_dim, self.act_dim, self.n = ds.obs_dim, ds.act_dim, ds.n
         obs = torch.from_numpy(ds.observations).double()
         if config.normalize_observations:
-            self.obs_mean = obs.mean(0).float()
-            # a feature (nearly) constant in the data is centred, not scaled: dividing it by eps would turn
-            # a 1e-3 deviation at run time into a unit one (e.g. the z action of the in-plane circles, which
-            # feeds back through the "action to be performed" state and drove policies to the bound)
-            std = obs.std(0)
-            self.obs_std = torch.where(std < config.obs_norm_eps, 1.0, std + config.obs_norm_eps).float()
+            self.obs_mean, self.obs_std = observation_normalisation(obs, config.obs_norm_eps)
         else:
             self.obs_mean, self.obs_std = torch.zeros(self.obs_dim), torch.ones(self.obs_dim)
         self.data_stage = ds.reward_transform
