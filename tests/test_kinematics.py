@@ -69,6 +69,8 @@ def test_rotation_matrix_is_rx_ry_rz_and_orthonormal():
         np.testing.assert_allclose(R[k], _rx(a) @ _ry(b) @ _rz(g), atol=1e-14)
     np.testing.assert_allclose(R @ R.swapaxes(-1, -2), np.broadcast_to(np.eye(3), R.shape), atol=1e-14)
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-14)
+    one = np.array([rotation_matrix(a) for a in angles])  # the one-pose (scalar math) path
+    np.testing.assert_array_equal(one, R)
 
 
 def test_body_rate_matrix_matches_finite_difference_angular_velocity():

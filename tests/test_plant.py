@@ -90,6 +90,19 @@ def test_over_tension_and_workspace_guards(robot):
         check_guards(robot, outside, Guards())
 
 
+def test_scalar_pulley_geometry_matches_statics_cable_paths(robot):
+    """The plant's per-chunk pulley excess (scalar math) is statics.cable_paths' geometry, pose by pose."""
+    tm = true_model(robot)
+    assert tm.pulley_radius > 0
+    plant = ElasticPlant(robot, tm, 0.002, inverse_kinematics(robot, robot.home), np.random.default_rng(0))
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        pose = np.concatenate([rng.uniform(-0.8, 0.8, 3), rng.uniform(-0.05, 0.05, 3)])
+        _, excess = plant._paths(pose)  # statics.cable_paths minus the straight spans
+        fast = plant._pulley_excess(pose[:3], rotation_matrix(pose[3:6]))
+        np.testing.assert_allclose(fast, excess, rtol=0, atol=1e-12)
+
+
 def test_chunk_must_be_a_multiple_of_the_step(robot):
     tm = true_model(robot, enabled=False)
     plant = ElasticPlant(robot, tm, 0.002, inverse_kinematics(robot, robot.home), np.random.default_rng(0))
