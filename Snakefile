@@ -18,6 +18,7 @@ include: "workflow/rules/robot.smk"
 include: "workflow/rules/collect.smk"
 include: "workflow/rules/train.smk"
 include: "workflow/rules/evaluate.smk"
+include: "workflow/rules/lab.smk"
 include: "workflow/rules/figures.smk"
 
 

@@ -7,7 +7,7 @@
 outdir: results                 # every output goes under here; ablations use results/ablations/NAME
 
 robot: ipanema2_caspr           # simulation robot: config/robots/NAME.yaml (CASPR IPAnema 2, §3.5)
-lab_robot: ipanema2_wirex       # experiment robot (measured IPAnema 2, WireX file) for the lab stage (§4)
+lab_robot: ipanema2_lab         # experiment robot (WireX-measured IPAnema 2, 35 kg, its own reality gap) for §4
 
 seeds: [0, 1, 2, 3, 4]          # training/evaluation seeds (one policy per seed)
 
@@ -187,11 +187,16 @@ lab:
     search_before_ms: 700
     search_after_ms: 300
     window_s: 1.0
+    max_cost_mm: 2.0            # reject a match whose mean distance after the offset exceeds this
+  rest_s: 1.0                   # robot at rest before and after each motion (the logs cover it)
+  scope_sample_ms: 10           # TwinCAT Scope sample time (a multiple of the 2 ms task)
+  timing_adjustment: true       # §3.2-3.3 one-cycle action delay + policy-loop timeline matching
   emulated:                     # emulated lab: TwinCAT-like 2 ms task + Vicon-like recorder on its own clock
     vicon_rate_hz: 100
     vicon_noise_mm: 0.2
     ads_latency_ms: [13, 17]
-    clock_offset_s: 2.5
+    policy_ms: 0.5              # network forward pass on the host (modelled)
+    start_offset_s: [-0.5, 0.2] # Vicon log time minus Scope log time, drawn per episode (> 0: Vicon started first)
     clock_drift_ppm: 20.0
   live:
     ams_net_id: ""

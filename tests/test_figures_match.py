@@ -59,3 +59,30 @@ def test_summary_and_runs_index(ci_run):
     assert runs[0].startswith("run,type,label,seed")
     assert any(r.startswith("train/combined/seed1,") for r in runs)
     assert any(r.startswith("eval/open_loop,") for r in runs)
+
+
+@pytest.mark.slow
+def test_replay_branch_gives_the_emulated_dataset(ci_run, tmp_path):
+    """A lab's export folder (lab.replay_dir, layout of cdprl.lab.recordings) built from the emulated
+    recordings gives, through the workflow's replay branch, the emulated branch's dataset bit for bit."""
+    import shutil
+
+    from cdprl.dataset import read_dataset
+    from cdprl.lab.recordings import episode_dirs, write_episode_index
+
+    replay, rows = tmp_path / "lab_exports", []
+    for shard in sorted((ci_run / "lab" / "recordings").glob("shard*")):
+        for folder, traj, rep in episode_dirs(shard):
+            shutil.copytree(shard / folder, replay / f"run_{len(rows):03d}")
+            rows.append((f"run_{len(rows):03d}", traj, rep))
+    write_episode_index(replay, rows[::-1])  # another order and other names than the emulated shards
+    extra = tmp_path / "replay.yaml"
+    extra.write_text(f"lab:\n  source: replay\n  replay_dir: {replay}\n")
+    out = tmp_path / "out"
+    cmd = [str(BIN / "snakemake"), "--cores", "1", "-q", "--configfile", "config/ci.yaml", str(extra)]
+    cmd += ["--config", f"outdir={out}", "--", str(out / "lab" / "dataset.h5")]
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600, stdin=subprocess.DEVNULL)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    ours, theirs = read_dataset(out / "lab" / "dataset.h5"), read_dataset(ci_run / "lab" / "dataset.h5")
+    assert ours.content_hash == theirs.content_hash
+    assert ours.n > 0 and ours.n_episodes == len(rows)

@@ -32,6 +32,7 @@ __all__ = [
     "TABLE1_COLUMNS",
     "Claim",
     "ResultCell",
+    "ci95",
     "claim_c1",
     "load_eval_rows",
     "results_table",
@@ -120,7 +121,8 @@ def load_eval_rows(paths: Sequence[str | os.PathLike]) -> list[dict[str, Any]]:
     return out
 
 
-def _ci95(x: np.ndarray) -> float:
+def ci95(x: np.ndarray) -> float:
+    """Half-width of the 95 % confidence interval of the mean of ``x`` (Student t); nan for one value."""
     n = len(x)
     if n < 2:
         return float("nan")
@@ -141,7 +143,7 @@ def results_table(rows: Sequence[dict[str, Any]], metrics: Sequence[str] = METRI
         seeds = per[(label, kind)]
         for m in metrics:
             x = np.array([np.mean([r[m] for r in seeds[s]]) for s in sorted(seeds)])
-            cells.append(ResultCell(label, kind, m, len(x), float(x.mean()), _ci95(x)))
+            cells.append(ResultCell(label, kind, m, len(x), float(x.mean()), ci95(x)))
     return cells
 
 
@@ -326,8 +328,10 @@ def write_summary(
     cells: Sequence[ResultCell],
     claims: Sequence[Claim],
     context: dict[str, Any] | None = None,
+    extra: Sequence[str] = (),
 ) -> None:
-    """``summary.md``: the claims with verdicts, criteria and numbers, then the results table."""
+    """``summary.md``: the claims with verdicts, criteria and numbers, then ``extra`` Markdown lines (the
+    experiment's table) and the results table."""
     ctx = context or {}
     out = ["# cdprl results summary", ""]
     if ctx:
@@ -344,6 +348,7 @@ def write_summary(
             failed = [n for n, ok, _ in c.checks if not ok]
             if failed:
                 out += ["Failed checks: " + "; ".join(failed) + ".", ""]
+    out += list(extra)
     out += _versus_open_loop(cells)
-    out += ["## Results table", "", results_markdown(cells)]
+    out += ["## Results table (simulation)", "", results_markdown(cells)]
     write_text_atomic(path, "\n".join(out))

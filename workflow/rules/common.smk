@@ -133,6 +133,77 @@ def _set_value(v):
     return ",".join(str(x) for x in v) if isinstance(v, (list, tuple)) else v
 
 
+# ---- lab stage (workflow/rules/lab.smk) ----------------------------------------------------------------
+LAB_KEYS = ("lab_robot", "plant", "mdp", "collect", "trajectories", "lab")
+LAB_CONTROLLERS = ("open_loop", "open_loop_tension", "drl")
+
+
+def lab_cfg_json(recset):
+    """Config sections of the lab rules; ``recordings_noadj`` (the timing figure's ablation episodes)
+    records one repeat per path."""
+    sub = subset(config, LAB_KEYS)
+    if recset == "recordings_noadj":
+        sub = json.loads(json.dumps(sub))
+        sub["collect"]["experiment"]["repeats"] = 1
+    return json.dumps(sub, sort_keys=True, separators=(",", ":"))
+
+
+def lab_shards(recset):
+    return (
+        1
+        if recset == "recordings_noadj"
+        else int(config["collect"]["experiment"]["shards"])
+    )
+
+
+def lab_recordings(recset="recordings"):
+    """Recording folders the experiment dataset is built from: the emulated shards, or lab.replay_dir."""
+    src = config["lab"]["source"]
+    if src == "replay" and recset == "recordings":
+        if not config["lab"].get("replay_dir"):
+            raise ValueError(
+                "config lab.replay_dir: required when lab.source is 'replay'"
+            )
+        return [config["lab"]["replay_dir"]]
+    if src == "live":
+        raise ValueError(
+            "config lab.source: 'live' is not a workflow source; record with the live loop first and "
+            "point lab.replay_dir at the exports (README 'Hardware stage')"
+        )
+    return [f"{OUT}/lab/{recset}/shard{k}" for k in range(lab_shards(recset))]
+
+
+def lab_eval_policy(controller, seed):
+    if controller != "drl":
+        return []
+    return [f"{OUT}/lab/policies/experiment/seed{seed}/policy.safetensors"]
+
+
+def lab_eval_files(name="metrics.json"):
+    return [
+        f"{OUT}/lab/eval/{c}/seed{s}/{name}" for c in LAB_CONTROLLERS for s in SEEDS
+    ]
+
+
+def experiment_logs():
+    return [f"{OUT}/lab/policies/experiment/seed{s}/log.csv" for s in SEEDS]
+
+
+def lab_figure_inputs(wc):
+    """Fig. 10: test-line series + training recordings; Fig. 11: the DRL series; Fig. 4-6: recordings with
+    and without the timing adjustment."""
+    if wc.labfig == "fig10_testline":
+        return [*lab_eval_files("series.csv"), *lab_recordings()]
+    if wc.labfig == "fig11_estimation":
+        return [f"{OUT}/lab/eval/drl/seed{s}/series.csv" for s in SEEDS]
+    return [*lab_recordings(), *lab_recordings("recordings_noadj")]
+
+
+def lab_targets():
+    """The experiment dataset, the experiment policies and the test-line evaluations."""
+    return [f"{OUT}/lab/dataset.h5", *experiment_logs(), *lab_eval_files()]
+
+
 # ---- figures, tables, summary, run index (workflow/rules/figures.smk) --------------------------------
 def fig8_series():
     """Series of Fig. 8: open loop and each policy at the first seed (one file per source)."""
@@ -149,11 +220,13 @@ def fig8_metrics():
 
 
 def training_logs():
-    return [
+    """Fig. 9: the simulation policies' and the experiment policy's training logs."""
+    sim = [
         f"{OUT}/sim/policies/{p}/seed{s}/log.csv"
         for p in config["iql"]["policies"]
         for s in SEEDS
     ]
+    return sim + experiment_logs()
 
 
 def policy_sidecars():
@@ -181,7 +254,14 @@ def figure_targets():
     """Fig. 8a/8b and 9 (PNG, PDF, data CSV), the tables, summary.md and runs.csv (needs DRL evaluated)."""
     if "drl" not in config["evaluate"]["controllers"]:
         return []
-    figs = ("fig8a_linear", "fig8b_circular", "fig9_returns")
+    figs = (
+        "fig8a_linear",
+        "fig8b_circular",
+        "fig9_returns",
+        "fig10_testline",
+        "fig11_estimation",
+        "fig4_6_timing",
+    )
     return [
         *(f for n in figs for f in (*figure_files(n), f"{OUT}/figures/{n}.csv")),
         f"{OUT}/tables/results_table.csv",
@@ -197,5 +277,6 @@ def all_targets():
         *robot_targets(),
         *collect_targets(),
         *evaluate_targets(),
+        *lab_targets(),
         *figure_targets(),
     ]

@@ -60,10 +60,41 @@ rule fig9_returns:
         " --dpi {params.dpi} --prov {output.prov} > {log} 2>&1"
 
 
+rule fig_lab:
+    input:
+        inputs=lab_figure_inputs,
+        src=SRC_FILES,
+    output:
+        png=report(
+            f"{OUT}/figures/{{labfig}}.png",
+            caption="../report/{labfig}.rst",
+            category="Experiment",
+        ),
+        pdf=f"{OUT}/figures/{{labfig}}.pdf",
+        data=f"{OUT}/figures/{{labfig}}.csv",
+        prov=f"{OUT}/figures/{{labfig}}.prov.json",
+    log:
+        f"{OUT}/logs/figures/{{labfig}}.log",
+    benchmark:
+        f"{OUT}/benchmarks/figures/{{labfig}}.tsv"
+    wildcard_constraints:
+        labfig="fig10_testline|fig11_estimation|fig4_6_timing",
+    conda:
+        CONDA_ENV
+    params:
+        dpi=config["figures"]["dpi"],
+        out=lambda wc, output: output.png[: -len(".png")],
+    shell:
+        "cdprl figures {wildcards.labfig} --inputs {input.inputs} --data {output.data} --out {params.out}"
+        " --dpi {params.dpi} --prov {output.prov} > {log} 2>&1"
+
+
 rule tables:
     input:
         evals=evaluate_targets(),
         sidecars=policy_sidecars(),
+        lab_metrics=lab_eval_files(),
+        lab_logs=experiment_logs(),
         src=SRC_FILES,
     output:
         results=f"{OUT}/tables/results_table.csv",
@@ -76,6 +107,12 @@ rule tables:
         table1_md=report(
             f"{OUT}/tables/table1_iql.md",
             caption="../report/table1_iql.rst",
+            category="Tables",
+        ),
+        lab_table=f"{OUT}/tables/lab_table.csv",
+        lab_table_md=report(
+            f"{OUT}/tables/lab_table.md",
+            caption="../report/lab_table.rst",
             category="Tables",
         ),
         summary=report(
@@ -96,6 +133,7 @@ rule tables:
         outdir=lambda wc, output: os.path.dirname(output.results),
     shell:
         "cdprl figures tables --eval {input.evals} --sidecars {input.sidecars} --outdir {params.outdir}"
+        " --lab-metrics {input.lab_metrics} --lab-logs {input.lab_logs}"
         " --summary {output.summary} --close-frac {params.close_frac} --context {params.context:q}"
         " --prov {output.prov} > {log} 2>&1"
 

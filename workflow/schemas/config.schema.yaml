@@ -70,7 +70,7 @@ properties:
     minLength: 1
     default: results
   robot: {$ref: "#/$defs/robot_name", default: ipanema2_caspr, description: simulation robot}
-  lab_robot: {$ref: "#/$defs/robot_name", default: ipanema2_wirex, description: experiment robot}
+  lab_robot: {$ref: "#/$defs/robot_name", default: ipanema2_lab, description: experiment robot}
   seeds:
     description: training / evaluation seeds
     type: array
@@ -270,6 +270,10 @@ properties:
           search_before_ms: {type: number, minimum: 0, default: 700}
           search_after_ms: {type: number, minimum: 0, default: 300}
           window_s: {$ref: "#/$defs/pos_time", default: 1.0}
+          max_cost_mm: {type: number, exclusiveMinimum: 0, default: 2.0}
+      rest_s: {type: number, minimum: 0, default: 1.0, description: "rest before and after each motion [s]"}
+      scope_sample_ms: {type: number, exclusiveMinimum: 0, default: 10}
+      timing_adjustment: {type: boolean, default: true, description: paper 3.2-3.3 action timing}
       emulated:
         type: object
         additionalProperties: false
@@ -278,7 +282,8 @@ properties:
           vicon_rate_hz: {type: number, exclusiveMinimum: 0, default: 100}
           vicon_noise_mm: {type: number, minimum: 0, default: 0.2}
           ads_latency_ms: {$ref: "#/$defs/range2", default: [13, 17]}
-          clock_offset_s: {type: number, default: 2.5}
+          policy_ms: {type: number, minimum: 0, default: 0.5}
+          start_offset_s: {$ref: "#/$defs/range2", default: [-0.5, 0.2]}
           clock_drift_ppm: {type: number, default: 20.0}
       live:
         type: object

@@ -3,6 +3,7 @@ or write the tables and the claims summary.
 
     cdprl figures NAME [--inputs RESULT ...] --data DATA --out PATH_WITHOUT_EXT [--dpi N] [--prov P]
     cdprl figures tables --eval CSV ... --sidecars policy.json ... --outdir DIR --summary summary.md
+        [--lab-metrics metrics.json ... --lab-logs log.csv ...]   (the experiment stage: C2-C4, lab table)
 """
 
 from __future__ import annotations
@@ -31,6 +32,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--summary", help="claims summary (Markdown) to write")
     g.add_argument("--close-frac", type=float, default=0.2, help="C1: 'close' = within this fraction")
     g.add_argument("--context", default="{}", help="JSON object of run facts printed in the summary")
+    g.add_argument("--lab-metrics", nargs="+", default=[], help="test-line metrics.json files (C2, C3)")
+    g.add_argument("--lab-logs", nargs="+", default=[], help="experiment policies' log.csv files (C4)")
 
 
 def _tables(args: argparse.Namespace) -> list[str]:
@@ -55,16 +58,35 @@ def _tables(args: argparse.Namespace) -> list[str]:
     ]
     write_results_table(cells, paths[0], paths[1])
     write_table1(table1(sorted(args.sidecars)), paths[2], paths[3])
-    c1 = claim_c1(cells, close_frac=args.close_frac)
-    write_summary(args.summary, cells, [c1], json.loads(args.context))
-    print(f"C1: {c1.verdict}")
+    claims = [claim_c1(cells, close_frac=args.close_frac)]
+    lab_md: list[str] = []
+    if args.lab_metrics or args.lab_logs:
+        from cdprl.lab.claims import (
+            claim_c2,
+            claim_c3,
+            claim_c4,
+            lab_markdown,
+            lab_table,
+            load_lab_metrics,
+            write_lab_table,
+        )
+
+        lab_cells = lab_table(load_lab_metrics(sorted(args.lab_metrics))) if args.lab_metrics else []
+        claims += [claim_c2(lab_cells), claim_c3(lab_cells, args.close_frac), claim_c4(sorted(args.lab_logs))]
+        if lab_cells:
+            paths += [str(out / "lab_table.csv"), str(out / "lab_table.md")]
+            write_lab_table(lab_cells, paths[-2], paths[-1])
+            lab_md = ["## Experiment: test line (Fig. 10)", "", *lab_markdown(lab_cells)]
+    write_summary(args.summary, cells, claims, json.loads(args.context), extra=lab_md)
+    for c in claims:
+        print(f"{c.name}: {c.verdict}")
     return [*paths, args.summary]
 
 
 def main(args: argparse.Namespace) -> int:
     if args.name == TABLES:
         written = _tables(args)
-        inputs = [*args.eval, *args.sidecars]
+        inputs = [*args.eval, *args.sidecars, *args.lab_metrics, *args.lab_logs]
         params = {"name": TABLES, "close_frac": args.close_frac}
     else:
         if not (args.data and args.out):

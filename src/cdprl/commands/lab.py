@@ -1,4 +1,15 @@
-"""``cdprl lab ACTION``: the hardware stage; ``match`` now, ``record``, ``dataset``, ``evaluate`` later.
+"""``cdprl lab ACTION``: the hardware stage (paper §4).
+
+``cdprl lab record --config CFG --out ROOT [--shard K --shards N]`` records the experiment's behaviour
+episodes through the emulated lab (PLC over loopback ADS, 40 ms policy loop, Vicon recorder) into the
+recording layout of :mod:`cdprl.lab.recordings`.
+
+``cdprl lab dataset --config CFG --recordings ROOT ... --out FILE.h5 --report CSV`` matches every episode's
+timelines (§4.2) and writes the experiment dataset; unmatched episodes are listed in the report, not kept.
+ROOT may be an emulated recording folder or a real lab's export folder (``lab.replay_dir``).
+
+``cdprl lab evaluate --config CFG --controller C [--policy DIR] --seed S --out DIR`` runs the test line
+through the PLC link and writes its recording, ``series.csv`` and ``metrics.json``.
 
 ``cdprl lab match --plc PLC.csv --mocap MOCAP.csv [--json]`` relates the PLC log's clock to the
 motion-capture log's clock with the paper's timeline matching (§4.2): t_mocap = t_plc + offset_s.
@@ -15,6 +26,7 @@ import json
 import sys
 from collections.abc import Callable
 
+from cdprl.commands.common import add_config_argument
 from cdprl.errors import CdprlError
 
 
@@ -36,6 +48,78 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     m.add_argument("--rotation", action="store_true", help="estimate a rotation between the frames first")
     m.add_argument("--drift", action="store_true", help="fit clock drift over the whole log")
     m.add_argument("--json", action="store_true", help="print one JSON object")
+    _add_record(sub)
+
+
+def _add_record(sub) -> None:
+    r = sub.add_parser("record", help="record the behaviour episodes through the emulated lab")
+    add_config_argument(r)
+    r.add_argument("--out", required=True, help="recording folder (layout root)")
+    r.add_argument("--shard", type=int, default=0)
+    r.add_argument("--shards", type=int, default=1)
+    r.add_argument(
+        "--set-timing-adjustment",
+        choices=("true", "false"),
+        default=None,
+        help="override lab.timing_adjustment",
+    )
+    r.add_argument("--no-progress", action="store_true")
+    d = sub.add_parser("dataset", help="timeline matching + the experiment dataset from recordings")
+    add_config_argument(d)
+    d.add_argument("--recordings", nargs="+", required=True, help="recording folders (layout roots)")
+    d.add_argument("--out", required=True, help="dataset HDF5 to write")
+    d.add_argument("--report", required=True, help="match report CSV to write")
+    e = sub.add_parser("evaluate", help="the test line through the PLC link")
+    add_config_argument(e)
+    e.add_argument("--controller", required=True, help="open_loop | open_loop_tension | drl")
+    e.add_argument("--policy", default=None, help="policy folder (drl)")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--label", default=None)
+    e.add_argument("--out", required=True, help="output folder")
+
+
+def _config(args: argparse.Namespace) -> dict:
+    from cdprl.commands.common import read_config
+
+    cfg = read_config(args.config)
+    flag = getattr(args, "set_timing_adjustment", None)
+    if flag is not None:
+        cfg["lab"]["timing_adjustment"] = flag == "true"
+    return cfg
+
+
+def _record(args: argparse.Namespace) -> int:
+    from cdprl.lab.record import record_shard
+
+    cfg = _config(args)
+    if cfg["lab"]["source"] != "emulated":
+        raise CdprlError(
+            f"lab.source is '{cfg['lab']['source']}': 'lab record' runs the emulated lab; for a real lab "
+            "put its exports in lab.replay_dir (source replay), see README 'Hardware stage'"
+        )
+    if not 0 <= args.shard < args.shards:
+        raise CdprlError(f"--shard {args.shard}: must be in [0, {args.shards})")
+    print(json.dumps(record_shard(cfg, args.out, args.shard, args.shards, progress=not args.no_progress)))
+    return 0
+
+
+def _dataset(args: argparse.Namespace) -> int:
+    from cdprl.lab.build import build_dataset, report_summary
+
+    summary = build_dataset(_config(args), args.recordings, args.out, args.report)
+    print(json.dumps(summary))
+    print(report_summary(args.report))
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from cdprl.lab.testline import evaluate_testline
+
+    m = evaluate_testline(
+        _config(args), args.controller, args.policy, args.label or args.controller, args.seed, args.out
+    )
+    print(json.dumps({k: m[k] for k in ("controller", "seed", "end_mm", "rms_mm")}))
+    return 0
 
 
 def _match(args: argparse.Namespace) -> int:
@@ -66,7 +150,12 @@ def _match(args: argparse.Namespace) -> int:
     return 0
 
 
-ACTIONS: dict[str, Callable[[argparse.Namespace], int]] = {"match": _match}
+ACTIONS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "match": _match,
+    "record": _record,
+    "dataset": _dataset,
+    "evaluate": _evaluate,
+}
 
 
 def main(args: argparse.Namespace) -> int:

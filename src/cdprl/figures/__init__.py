@@ -25,6 +25,9 @@ FIGURES: dict[str, str] = {
     "fig8b_circular": "cdprl.figures.fig8_policies",
     "fig9_returns": "cdprl.figures.fig9_returns",
     "ablations": "cdprl.figures.ablations",
+    "fig10_testline": "cdprl.figures.fig10_testline",
+    "fig11_estimation": "cdprl.figures.fig11_estimation",
+    "fig4_6_timing": "cdprl.figures.fig_timing",
 }
 # figures whose data file is built from result files by ``module.build(inputs, data, **options)``
 BUILD_OPTIONS: dict[str, dict[str, str]] = {
@@ -32,6 +35,9 @@ BUILD_OPTIONS: dict[str, dict[str, str]] = {
     "fig8b_circular": {"kind": "circular"},
     "fig9_returns": {},
     "ablations": {},
+    "fig10_testline": {},
+    "fig11_estimation": {},
+    "fig4_6_timing": {},
 }
 
 

@@ -8,12 +8,15 @@ The server is pyads' ``AdsTestServer`` with an ``AdvancedHandler`` holding every
 * every ADS request is served atomically with respect to a PLC cycle (one lock shared with the task);
 * an unknown symbol answers ADS error 1808 (symbol not found) instead of killing the connection.
 
-PLC program contract (what the real TwinCAT program must do the same way), each 2 ms cycle:
+PLC program contract (what the real TwinCAT program must do the same way), each 2 ms cycle c = 1, 2, ...:
 
-1. if ``nSeq`` changed: fold the rest of the previous increment into act_cum, latch ``aComp`` as the new
-   increment act_t, set ``nSeqAck := nSeq``;
-2. segment i = 1..20 of the 40 ms action: compensation = act_cum + act_t * i / 20 (eq. 16-17); after the
-   20th segment act_t is folded into act_cum;
+1. if ``nSeq`` changed: ``nSeqAck := nSeq`` and the increment ``aComp`` is taken, when depends on ``latch``:
+   * ``"boundary"`` (paper §3.2, the action-execution time adjustment): it waits for the next action
+     boundary (the first cycle of an action cycle, c = 20 j + 1) and is executed over that whole cycle;
+   * ``"immediate"`` (no adjustment): the rest of the running increment is folded into act_cum at once and
+     the new increment starts in this cycle;
+2. segment i = 1..20 of the running increment: compensation = act_cum + act_t * i / 20 (eq. 16-17); after
+   the 20th segment act_t is folded into act_cum;
 3. step the plant (``PlantStepper.step(t, compensation)``), publish ``aRefLen``, ``aEncLen``,
    ``aTension``, ``aRefPos``, ``aCompCum``, ``fPlcTime`` and ``nCycle``.
 
@@ -91,9 +94,13 @@ class EmulatedPlc:
         segments: int = 20,
         observers: tuple[Callable[[float, np.ndarray], None], ...] = (),
         record: bool = True,
+        latch: str = "immediate",
     ) -> None:
         if host not in ("127.0.0.1", "localhost"):
             raise ValueError("the emulated PLC serves loopback only")
+        if latch not in ("immediate", "boundary"):
+            raise ValueError("latch must be 'immediate' or 'boundary'")
+        self.latch = latch
         self.stepper, self.symbols = stepper, symbols or PlcSymbols()
         self.dt_s = float(stepper.dt_s)
         self.host, self._port, self.realtime = host, port, realtime
@@ -109,6 +116,7 @@ class EmulatedPlc:
         self._inc = np.zeros(3)
         self._seg = 0
         self._last_seq = 0
+        self._pending: np.ndarray | None = None
         self._hist: list[tuple] = []
         self._server: Any = None
         self._handler: Any = None
@@ -153,6 +161,22 @@ class EmulatedPlc:
             self._thread = threading.Thread(target=self._task, name="emulated-plc-task", daemon=True)
             self._thread.start()
         return self
+
+    def load(
+        self, stepper: PlantStepper, observers: tuple[Callable[[float, np.ndarray], None], ...] = ()
+    ) -> None:
+        """Restart the motion program on a new plant (the next episode), keeping the ADS server and the
+        sequence numbering; runs its first cycle. Only with ``realtime=False``."""
+        if self.realtime:
+            raise RuntimeError("load() needs realtime=False")
+        if float(stepper.dt_s) != self.dt_s:
+            raise ValueError(f"stepper dt_s {stepper.dt_s} differs from the PLC cycle {self.dt_s}")
+        with self.lock:
+            self.stepper, self.observers = stepper, observers
+            self.cycle, self._seg, self._pending = 0, 0, None
+            self._cum, self._inc = np.zeros(3), np.zeros(3)
+            self._hist = []
+        self.run_cycles(1)
 
     def stop(self) -> None:
         """Stop the task thread and the server."""
@@ -212,9 +236,16 @@ class EmulatedPlc:
             with self.lock:
                 seq = int(self._get(s.seq)[0])
                 if seq != self._last_seq:
-                    self._cum = self._cum + self._inc  # the unfinished increment completes at once
-                    self._inc, self._seg, self._last_seq = self._get(s.comp), 0, seq
+                    self._last_seq = seq
                     self._set(s.seq_ack, seq)
+                    if self.latch == "immediate":
+                        self._cum = self._cum + self._inc  # the unfinished increment completes at once
+                        self._inc, self._seg = self._get(s.comp), 0
+                    else:  # executed from the next action boundary on (a newer command replaces it)
+                        self._pending = self._get(s.comp)
+                if self._pending is not None and self.cycle % self.segments == 0:
+                    self._cum = self._cum + self._inc  # (already folded at the 20th segment)
+                    self._inc, self._seg, self._pending = self._pending, 0, None
                 self._seg = min(self._seg + 1, self.segments)
                 comp = self._cum + self._inc * (self._seg / self.segments)
                 if self._seg == self.segments:
@@ -234,7 +265,17 @@ class EmulatedPlc:
                 obs(t, pose)
             if self.record:
                 self._hist.append(
-                    (t, self.cycle, out.ref_len_m, out.enc_len_m, out.tension_n, out.ref_pos_m, pose)
+                    (
+                        t,
+                        self.cycle,
+                        out.ref_len_m,
+                        out.enc_len_m,
+                        out.tension_n,
+                        out.ref_pos_m,
+                        pose,
+                        comp,
+                        self._last_seq,
+                    )
                 )
 
     # ----------------------------------------------------------------------------------- history
@@ -252,5 +293,7 @@ class EmulatedPlc:
             enc_len_m=np.array(cols[3]),
             tension_n=np.array(cols[4]),
             ref_pos_m=np.array(cols[5]),
+            comp_cum_m=np.array(cols[7]),
+            seq_ack=np.array(cols[8], dtype=np.int64),
         )
         return log, np.array(cols[6])

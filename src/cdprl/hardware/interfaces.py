@@ -99,6 +99,8 @@ class PlcLog:
     tension_n: np.ndarray  # (N, 8)
     ref_pos_m: np.ndarray | None = None  # (N, 3)
     start_utc: datetime | None = None  # wall-clock start of the log (Scope FILETIME), if known
+    comp_cum_m: np.ndarray | None = None  # (N, 3) compensation applied in the cycle (aCompCum)
+    seq_ack: np.ndarray | None = None  # (N,) int64 last latched command sequence number (nSeqAck)
 
     def __len__(self) -> int:
         return int(self.t_s.shape[0])

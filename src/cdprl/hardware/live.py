@@ -6,7 +6,8 @@ Per action cycle k (scheduled at t0 + k * period on the injected clock):
    re-anchors the schedule (counted in ``overruns``) rather than sending a burst of commands;
 2. the policy runs in a worker thread; if its result is not there by ``deadline_s`` after the cycle start,
    the cycle holds (zero increment) and counts it; a late result is discarded, and while the worker is
-   still busy later cycles hold too;
+   still busy later cycles hold too. With ``policy_time_s`` set (the lock-stepped emulated lab,
+   :mod:`cdprl.hardware.lockstep`) the policy runs inline and the clock advances by that modelled time;
 3. :class:`SafetyGuard` clips the action (0.3 mm per axis, cumulative bound);
 4. one :meth:`PlcLink.write_compensation` with a new sequence number.
 
@@ -15,7 +16,8 @@ best-effort zero increment is sent, and no command is retried (increment and seq
 one sum write, so the PLC has either latched the whole command or nothing of it).
 
 Timeline (paper §3.3, Fig. 6, eq. 11), per cycle: t_o = PLC cycle (1..20) within the action cycle at which
-the observation was taken, t_r = read time, t_c = read + policy + write, and
+the observation was taken (an observation after PLC cycle ``plc_cycle0`` + 20 j has t_o = 1; default: the
+first cycle read), t_r = read time, t_c = read + policy + write, and
 t_d1 = 40 - (2 (t_o - 1) + t_r), t_d2 = 40 - (2 (t_o - 1) + t_c)  [ms].
 """
 
@@ -66,6 +68,7 @@ class CycleRecord:
     action_m: list[float]
     held: bool
     flags: str
+    observation: list[float] = field(default_factory=list)
 
 
 @dataclass
@@ -134,6 +137,8 @@ class LiveLoop:
         deadline_s: float = 0.030,
         plc_dt_s: float = 0.002,
         observation: ObservationFn = default_observation,
+        policy_time_s: float | None = None,
+        plc_cycle0: int | None = None,
     ) -> None:
         if not 0 < deadline_s < period_s:
             raise ValueError("need 0 < deadline_s < period_s")
@@ -142,6 +147,7 @@ class LiveLoop:
         self.clock = clock or SystemClock()
         self.period_s, self.deadline_s, self.plc_dt_s = period_s, deadline_s, plc_dt_s
         self.observation = observation
+        self.policy_time_s, self.plc_cycle0 = policy_time_s, plc_cycle0
         self.seq = 0
         self.overruns = 0  # cycles started more than a period late (their slots are skipped, not burst)
 
@@ -156,7 +162,8 @@ class LiveLoop:
 
     def run(self, n_cycles: int) -> LiveLog:
         """Run ``n_cycles`` action cycles (stops early on a link failure or a policy exception)."""
-        log, clk, worker = LiveLog(), self.clock, _Worker(self.policy)
+        log, clk = LiveLog(), self.clock
+        worker = _Worker(self.policy) if self.policy_time_s is None else None
         per_action = round(self.period_s / self.plc_dt_s)
         t0 = t_origin = clk.now()
         prev: PlcSample | None = None
@@ -177,9 +184,18 @@ class LiveLoop:
             t_b = clk.now()
             if cycle0 is None:  # continue the PLC's sequence: a reused number would not be latched
                 cycle0, self.seq = sample.cycle, int(sample.seq_ack or 0)
+                if self.plc_cycle0 is not None:
+                    cycle0 = self.plc_cycle0
             obs = self.observation(sample, prev, last_action)
             raw, held, reason = np.full(3, np.nan), False, ""
-            if worker.busy:
+            if worker is None:
+                try:
+                    raw = np.asarray(self.policy(obs), float)
+                except Exception as exc:
+                    self._safe_stop(log, f"cycle {k}: policy failed: {type(exc).__name__}: {exc}")
+                    break
+                clk.sleep(self.policy_time_s)
+            elif worker.busy:
                 held, reason = True, "policy busy"
             else:
                 fut = worker.submit(obs)
@@ -228,6 +244,7 @@ class LiveLoop:
                     action_m=[float(v) for v in inc],
                     held=held,
                     flags=",".join(flags),
+                    observation=[float(v) for v in obs],
                 )
             )
             prev, last_action = sample, inc

@@ -3,7 +3,8 @@
 PLC log convention (a TwinCAT Scope View CSV, channels keyed by SymbolName, see :mod:`.symbols`):
 ``GVL_CDPR.aRefLen[1..8]``, ``GVL_CDPR.aEncLen[1..8]`` (mm), ``GVL_CDPR.aTension[1..8]`` (N),
 ``GVL_CDPR.aRefPos[1..3]`` (mm, the reference platform position used for timeline matching) and optionally
-``GVL_CDPR.nCycle``. A channel's Scope ``Unit`` cell ("mm" or "m") wins over ``PlcSymbols.length_unit_m``.
+``GVL_CDPR.nCycle``, ``GVL_CDPR.aCompCum[1..3]`` (mm, compensation applied) and ``GVL_CDPR.nSeqAck``.
+A channel's Scope ``Unit`` cell ("mm" or "m") wins over ``PlcSymbols.length_unit_m``.
 Mocap logs: Nexus CSV (``.csv``, Trajectories) or C3D (``.c3d``).
 """
 
@@ -76,7 +77,13 @@ def read_plc_scope(path: str | os.PathLike, symbols: PlcSymbols | None = None) -
     cycle = np.arange(t.size, dtype=np.int64)
     if s.cycle in scope.channels:
         cycle = scope_columns(path, scope, [s.cycle], 1.0, length=False)[1][:, 0].astype(np.int64)
-    return PlcLog(t, cycle, ref, enc, ten, pos, start_utc=scope.start_utc)
+    comp = seq = None
+    comp_names = [element(s.comp_cum, i) for i in (1, 2, 3)]
+    if all(c in scope.channels for c in comp_names):
+        comp = scope_columns(path, scope, comp_names, s.length_unit_m)[1]
+    if s.seq_ack in scope.channels:
+        seq = scope_columns(path, scope, [s.seq_ack], 1.0, length=False)[1][:, 0].astype(np.int64)
+    return PlcLog(t, cycle, ref, enc, ten, pos, start_utc=scope.start_utc, comp_cum_m=comp, seq_ack=seq)
 
 
 def plc_log_to_scope_channels(

@@ -1,0 +1,195 @@
+"""``cdprl lab dataset``: recordings -> timeline matching (§4.2) -> the experiment dataset (DESIGN §4).
+
+Per episode folder (layout in :mod:`cdprl.lab.recordings`): the Scope log's reference position and the
+Vicon log are matched (:func:`cdprl.hardware.match.match_timelines`: onset c_1 at 0.15 mm, search
+[c_1 - 700 ms, c_1 + 300 ms], 1 s window); an episode whose match fails is listed in the report with the
+reason and left out. Transition k of an episode is (s_k, a_k, r_k, s_{k+1}) from the policy-loop log:
+s_k the state the policy saw, a_k the increment sent (in units of the action bound), and eq. (10) in mm,
+
+    r_k = -||p(t_{k+1}) - p_ref(t_{k+1})|| - c ||act_k^exe||^2,
+
+with t_{k+1} the PLC time of the next observation, p from the Vicon log at the matched time, p_ref from the
+Scope log and act^exe the action performed in cycle k (state part 5), as in the simulation
+(:mod:`cdprl.rollout`). Transitions whose action completes on the homing part are left out (no behaviour
+action there, §4.1); the episode ends with the last transition before it (a timeout); leading
+transitions from before the Vicon log starts (the robot at rest) are dropped. Rewards are then mapped
+0.04 r + 2.8 (Table 1) once, and recorded.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cdprl.errors import CdprlError
+from cdprl.io import atomic_path
+from cdprl.lab.recordings import LOOP_FILE, MOCAP_FILE, PLC_FILE, LoopLog, episode_dirs, read_loop_log
+from cdprl.rollout import Episode, reward_mm
+
+__all__ = ["REPORT_COLUMNS", "build_dataset", "episode_from_logs", "match_config"]
+
+REPORT_COLUMNS = (
+    "root",
+    "episode",
+    "trajectory",
+    "repeat",
+    "ok",
+    "offset_ms",
+    "cost_mm",
+    "transitions",
+    "reason",
+)
+
+
+def match_config(cfg: dict[str, Any]):
+    """The §4.2 matching parameters of ``lab.match``."""
+    from cdprl.hardware.match import MatchConfig
+
+    m = cfg["lab"]["match"]
+    return MatchConfig(
+        onset_m=float(m["threshold_mm"]) * 1e-3,
+        window_before_s=float(m["search_before_ms"]) * 1e-3,
+        window_after_s=float(m["search_after_ms"]) * 1e-3,
+        span_s=float(m["window_s"]),
+        max_cost_mm=float(m["max_cost_mm"]),
+    )
+
+
+def episode_from_logs(plc, mocap, loop: LoopLog, match, dt_plc: float, bound: float, c: float) -> Episode:
+    """One matched episode as an :class:`~cdprl.rollout.Episode` (see the module docstring)."""
+    from cdprl.hardware.match import interp_nan
+
+    obs, act = loop.observations, loop.actions_m
+    homing = np.flatnonzero(loop.cols["homing"] != 0)
+    n = int(homing[0]) if homing.size else len(loop) - 1  # transitions 0..n-1 end before the homing part
+    if n < 1:
+        raise CdprlError(f"{loop.path}: no transition before the homing part")
+    t = loop.cols["plc_cycle"][: n + 1] * dt_plc
+    p_ref = np.stack([np.interp(t, plc.t_s, plc.ref_pos_m[:, i]) for i in range(3)], axis=1)
+    comp = np.zeros((n + 1, 3))
+    if plc.comp_cum_m is not None:
+        comp = np.stack([np.interp(t, plc.t_s, plc.comp_cum_m[:, i]) for i in range(3)], axis=1)
+    gap = 1.5 / mocap.rate_hz
+    p = interp_nan(mocap.t_s, mocap.position_m, match.mocap_time(t), gap)
+    bad = np.isnan(p).any(axis=1)
+    k0 = int(np.argmin(bad)) if bad.any() else 0  # the Vicon log may start after the Scope log (at rest)
+    if bad[k0:].any() or n - k0 < 1:
+        k = int(np.flatnonzero(bad[k0:])[0]) + k0 if bad[k0:].any() else k0
+        raise CdprlError(f"no Vicon position at t = {t[k]:.3f} s (PLC clock): occluded or outside the log")
+    sl = slice(k0, n + 1)
+    t, p, p_ref, comp, obs, act = t[sl], p[sl], p_ref[sl], comp[sl], obs[sl], act[k0:n]
+    n -= k0
+    exe = obs[:n, 27:30] * bound
+    rewards = np.array([reward_mm(p[k + 1], p_ref[k + 1], exe[k], c) for k in range(n)])
+    m = (obs.shape[1] - 6) // 3  # 30 = 3 m + 6
+    return Episode(
+        t=t,
+        observations=obs[: n + 1],
+        actions_m=act[:n],
+        executed_m=exe,
+        rewards=rewards,
+        p=p,
+        p_ref=p_ref,
+        p_cmd=p_ref + comp,
+        act_cum=comp,
+        encoders=obs[: n + 1, m : 2 * m],
+        tensions=obs[: n + 1, 2 * m + 3 : 3 * m + 3],
+        homing=np.zeros(n + 1, bool),
+    )
+
+
+def build_dataset(
+    cfg: dict[str, Any], roots: list[str | os.PathLike], out: str | os.PathLike, report: str | os.PathLike
+) -> dict[str, Any]:
+    """Match every episode under ``roots`` and write the experiment dataset ``out`` and the match report."""
+    from cdprl.collect import episodes_to_arrays
+    from cdprl.dataset import provenance_attrs, write_dataset
+    from cdprl.hardware.match import match_timelines
+    from cdprl.hardware.replay import read_mocap, read_plc_scope
+    from cdprl.iql import PRESETS
+
+    bound = float(cfg["mdp"]["action_bound_m"])
+    c = float(cfg["mdp"]["reward_action_weight"])
+    dt = float(cfg["collect"]["experiment"]["dt_plc"])
+    mcfg = match_config(cfg)
+    episodes, rows = [], []
+    found = sorted(
+        (traj, rep, folder, str(root)) for root in roots for folder, traj, rep in episode_dirs(root)
+    )
+    names = [(f, r) for _, _, f, r in found]
+    if len(set(n for n, _ in names)) != len(names):
+        raise CdprlError(f"lab dataset: an episode folder name occurs twice in {list(map(str, roots))}")
+    for traj, rep, folder, root in found:  # canonical order: the dataset does not depend on sharding
+        d = Path(root) / folder
+        row = {"root": str(root), "episode": folder, "trajectory": traj, "repeat": rep}
+        plc, mocap, loop = (
+            read_plc_scope(d / PLC_FILE),
+            read_mocap(d / MOCAP_FILE),
+            read_loop_log(d / LOOP_FILE),
+        )
+        if plc.ref_pos_m is None:
+            raise CdprlError(f"{d / PLC_FILE}: no GVL_CDPR.aRefPos channels (needed for the match)")
+        res = match_timelines(plc.t_s, plc.ref_pos_m, mocap.t_s, mocap.position_m, mcfg)
+        row.update(offset_ms=res.offset_s * 1e3, cost_mm=res.cost_mm)
+        if res.ok:
+            try:
+                ep = episode_from_logs(plc, mocap, loop, res, dt, bound, c)
+            except CdprlError as exc:
+                row.update(ok=0, transitions=0, reason=str(exc))
+            else:
+                episodes.append(ep)
+                row.update(ok=1, transitions=ep.actions_m.shape[0], reason="")
+        else:
+            row.update(ok=0, transitions=0, reason=res.reason)
+        rows.append(row)
+    _write_report(report, rows)
+    if not episodes:
+        raise CdprlError(f"lab dataset: no episode matched (see {report})")
+    arrays, infos = episodes_to_arrays(episodes, bound)
+    scale, shift = PRESETS["experiment"]["reward_transform"]
+    arrays["rewards"] = (scale * arrays["rewards"] + shift).astype(np.float32)
+    attrs = {
+        "config": {
+            "collect": {"experiment": cfg["collect"]["experiment"], "seed": cfg["collect"]["seed"]},
+            "mdp": cfg["mdp"],
+            "lab": cfg["lab"],
+            "lab_robot": cfg["lab_robot"],
+            "kind": "experiment",
+            "episodes": [r["episode"] for r in rows if r["ok"]],
+        },
+        "seed": int(cfg["collect"]["seed"]),
+        "reward_transform": {"scale": float(scale), "shift": float(shift)},
+        "action_scale_m": bound,
+        **provenance_attrs(),
+    }
+    digest = write_dataset(out, arrays, infos, attrs)
+    n_ok = sum(r["ok"] for r in rows)
+    return {
+        "episodes": len(rows),
+        "matched": n_ok,
+        "transitions": int(arrays["rewards"].shape[0]),
+        "content_hash": digest,
+    }
+
+
+def _write_report(path: str | os.PathLike, rows: list[dict[str, Any]]) -> None:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=REPORT_COLUMNS, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (f"{v:.3f}" if isinstance(v, float) else v) for k, v in r.items()})
+    with atomic_path(path) as tmp:
+        tmp.write_text(buf.getvalue(), encoding="utf-8")
+
+
+def report_summary(path: str | os.PathLike) -> str:
+    """One line: matched / total and the failures' reasons (for logs)."""
+    rows = list(csv.DictReader(Path(path).read_text(encoding="utf-8").splitlines()))
+    bad = [f"{r['episode']}: {r['reason']}" for r in rows if r["ok"] != "1"]
+    return json.dumps({"matched": len(rows) - len(bad), "total": len(rows), "failed": bad})

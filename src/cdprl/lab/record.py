@@ -1,0 +1,214 @@
+"""``cdprl lab record``: the experiment's behaviour-policy episodes through the emulated lab (paper §4.1).
+
+Five paths x ``collect.experiment.repeats`` episodes under eq. (15), each run through the emulated PLC over
+loopback ADS (:mod:`cdprl.lab.session`) and written in the recording layout of :mod:`cdprl.lab.recordings`.
+Episode e = (path i, repeat j) draws everything from SeedSequence([collect.seed, 2, i, j]) (behaviour,
+ADS times, Vicon start and noise, sensor noise), so shards do not change the data.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cdprl.errors import CdprlError
+from cdprl.lab.recordings import (
+    LOOP_FILE,
+    MOCAP_FILE,
+    PLC_FILE,
+    write_episode_index,
+    write_loop_log,
+    write_plc_scope,
+)
+from cdprl.lab.session import LabObservation, LabTiming, Recording, run_episode, with_rest
+
+__all__ = ["LabContext", "record_shard", "write_recording"]
+
+KIND_EXPERIMENT = 2  # cdprl.collect.KINDS["experiment"]
+
+
+@dataclass
+class LabContext:
+    """The lab robot, its true plant, the timing and the Vicon settings of a config."""
+
+    cfg: dict[str, Any]
+    robot: Any
+    truth: Any
+    timing: LabTiming
+    bound: float
+
+    @classmethod
+    def from_config(cls, cfg: dict[str, Any]) -> LabContext:
+        from cdprl.reality import true_model
+        from cdprl.robot import load_robot
+
+        robot = load_robot(cfg["lab_robot"])
+        truth = true_model(robot, enabled=bool(cfg["plant"]["reality"]))
+        return cls(cfg, robot, truth, LabTiming.from_config(cfg), float(cfg["mdp"]["action_bound_m"]))
+
+    def trajectory(self, name: str):
+        from cdprl.trajectory import trajectory_sets
+
+        sets = trajectory_sets(self.cfg, self.robot, ("experiment", "test"))
+        if name not in sets:
+            raise CdprlError(f"lab: no experiment or test trajectory '{name}' (have {sorted(sets)})")
+        return with_rest(sets[name], self.timing.rest_s)
+
+    def mocap(self, rng: np.random.Generator):
+        from cdprl.hardware.mocap import MocapRecorder
+
+        em = self.cfg["lab"]["emulated"]
+        lo, hi = em["start_offset_s"]
+        return MocapRecorder(
+            rate_hz=float(em["vicon_rate_hz"]),
+            offset_s=float(rng.uniform(lo, hi)),
+            drift_ppm=float(em["clock_drift_ppm"]),
+            noise_std_m=0.5e-3 * float(em["vicon_noise_mm"]),  # "< 0.2 mm error" read as 2 sigma
+            seed=int(rng.integers(2**31)),
+        )
+
+    def run(
+        self,
+        plc,
+        link,
+        name: str,
+        controller: str,
+        policy_factory: Callable[[LabObservation], Callable[[np.ndarray], np.ndarray]],
+        seq: np.random.SeedSequence,
+    ) -> Recording:
+        """One episode of trajectory ``name`` (with its rest phases) under ``controller`` + policy."""
+        from cdprl.hardware.plant_stepper import ExudynStepper
+
+        s_plant, s_link, s_mocap = seq.spawn(3)
+        traj = self.trajectory(name)
+        stepper = ExudynStepper(
+            self.robot,
+            self.truth,
+            traj,
+            controller,
+            self.timing.dt_plc,
+            seed=int(s_plant.generate_state(1)[0]),
+        )
+        mocap = self.mocap(np.random.default_rng(s_mocap))
+        return run_episode(
+            plc,
+            link,
+            stepper,
+            traj,
+            policy_factory,
+            self.timing,
+            mocap,
+            np.random.default_rng(s_link),
+            self.bound,
+        )
+
+    def open_plc(self):
+        """A started emulated PLC (lock-stepped) and an open ADS link to it; close both with ``.stop()`` /
+        ``.close()``."""
+        from cdprl.hardware.ads_link import AdsPlcLink
+        from cdprl.hardware.emulated_plc import EmulatedPlc
+
+        latch = "boundary" if self.timing.adjustment else "immediate"
+        plc = EmulatedPlc(
+            _IdlePlant(self.timing.dt_plc, self.robot.n_cables),
+            realtime=False,
+            segments=self.timing.segments,
+            latch=latch,
+        ).start()
+        link = AdsPlcLink(plc.net_id, plc.ip, timeout_ms=1000)
+        try:
+            link.open()
+        except Exception:
+            plc.stop()
+            raise
+        return plc, link
+
+
+class _IdlePlant:
+    """The emulated PLC's plant until the first episode is loaded (all zeros)."""
+
+    def __init__(self, dt_s: float, n_cables: int) -> None:
+        self.dt_s, self.n = dt_s, n_cables
+
+    def step(self, t_s: float, comp_m: np.ndarray):
+        from cdprl.hardware.interfaces import PlantOutput
+
+        z = np.zeros(self.n)
+        return PlantOutput(z, z, z, np.zeros(6), np.zeros(3))
+
+
+def write_recording(root: str | Path, folder: str, rec: Recording, episode: int) -> Path:
+    """The three files of one episode under ``root/folder``."""
+    from cdprl.hardware.nexus import write_nexus_csv
+
+    d = Path(root) / folder
+    d.mkdir(parents=True, exist_ok=True)
+    write_plc_scope(d / PLC_FILE, rec.plc, episode)
+    m = rec.mocap
+    write_nexus_csv(d / MOCAP_FILE, {m.name: m.position_m}, m.rate_hz, frames=m.frame)
+    write_loop_log(d / LOOP_FILE, rec.loop, rec.homing)
+    return d
+
+
+def record_shard(
+    cfg: dict[str, Any], root: str | Path, shard: int, n_shards: int, progress: bool = True
+) -> dict[str, Any]:
+    """Record shard ``shard`` of ``n_shards`` of the behaviour episodes into the layout root ``root``."""
+    from cdprl.behaviour import ExperimentBehaviour
+    from cdprl.collect import episode_list
+
+    ctx = LabContext.from_config(cfg)
+    c = cfg["collect"]["experiment"]
+    todo = [e for k, e in enumerate(episode_list(cfg, ctx.robot, "experiment")) if k % n_shards == shard]
+    beh = ExperimentBehaviour(
+        tuple(c["m_range"]),
+        cfg["collect"]["distribution"],
+        cfg["collect"]["truncnorm_sigma_frac"],
+        eta_frac=float(c["eta_frac"]),
+    )
+
+    def factory(o: LabObservation):
+        return lambda obs: beh(None, o.dx_ref, o.homing)
+
+    root = Path(root)
+    rows, t0, wall = [], time.perf_counter(), []
+    plc, link = ctx.open_plc()
+    try:
+        for done, (i, name, j) in enumerate(todo, 1):
+            seq = np.random.SeedSequence([int(cfg["collect"]["seed"]), KIND_EXPERIMENT, i, j])
+            s_beh, s_run = seq.spawn(2)
+            beh.reset(np.random.default_rng(s_beh))
+            rec = ctx.run(plc, link, name, "open_loop", factory, s_run)
+            folder = f"{name}_r{j:03d}"
+            write_recording(root, folder, rec, episode=i * 1000 + j)
+            rows.append((folder, name, j))
+            wall += [w for _, w in rec.meta["wall_ads_s"]]
+            if progress:
+                el = time.perf_counter() - t0
+                sys.stderr.write(
+                    f"\r[lab record shard {shard}/{n_shards}] episode {done}/{len(todo)} "
+                    f"{el:6.1f}s ETA {el / done * (len(todo) - done):6.1f}s"
+                )
+    finally:
+        link.close()
+        plc.stop()
+    if progress:
+        sys.stderr.write("\n")
+    write_episode_index(root, rows)
+    w = np.array(wall) * 1e3
+    summary = {
+        "episodes": len(rows),
+        "wall_s": time.perf_counter() - t0,
+        "loopback_ads_ms": {"median": float(np.median(w)), "p99": float(np.percentile(w, 99))}
+        if w.size
+        else {},
+    }
+    (root / "record.json").write_text(json.dumps(summary, indent=1) + "\n")
+    return summary

@@ -1,0 +1,201 @@
+"""Lab recordings on disk: the folder layout shared by the emulated lab and a real lab's exports.
+
+Layout (``results/lab/recordings/`` when emulated; any folder given as ``lab.replay_dir`` for real logs)::
+
+    episodes.csv                 one row per episode: episode,trajectory,repeat
+    <episode>/plc_scope.csv      TwinCAT 3 Scope View CSV export (channels keyed by SymbolName, PLC clock):
+                                 GVL_CDPR.aRefLen[1..8], aEncLen[1..8] (mm), aTension[1..8] (N),
+                                 aRefPos[1..3], aCompCum[1..3] (mm), nCycle, nSeqAck
+    <episode>/vicon.csv          Vicon Nexus CSV export, section Trajectories, one marker (mm, its own clock)
+    <episode>/policy_loop.csv    the host policy program's log, one row per 40 ms action cycle (below)
+
+``policy_loop.csv``: ``#`` comment lines, then a header and one row per action cycle with ``k`` (cycle
+index), ``seq`` (command sequence number), ``plc_cycle`` (PLC cycle of the observation), ``t_o``,
+``t_r_ms``, ``t_c_ms``, ``t_d1_ms``, ``t_d2_ms`` (eq. 11), ``held``, ``homing`` (the decided action
+completes on the homing part), ``act_x/y/z_m`` (the increment sent), ``obs_00`` ... ``obs_29`` (the state
+the policy saw, paper §3.4). Numbers are written with 17 significant digits (exact round trip).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+
+import numpy as np
+
+from cdprl.errors import CdprlError
+from cdprl.hardware.interfaces import PlcLog
+from cdprl.hardware.symbols import PlcSymbols, element
+from cdprl.io import atomic_path
+
+__all__ = [
+    "LOOP_COLUMNS",
+    "LoopLog",
+    "episode_dirs",
+    "read_loop_log",
+    "write_episode_index",
+    "write_loop_log",
+    "write_plc_scope",
+]
+
+OBS_COLUMNS = tuple(f"obs_{i:02d}" for i in range(30))
+LOOP_COLUMNS = (
+    "k",
+    "seq",
+    "plc_cycle",
+    "t_o",
+    "t_r_ms",
+    "t_c_ms",
+    "t_d1_ms",
+    "t_d2_ms",
+    "held",
+    "homing",
+    "act_x_m",
+    "act_y_m",
+    "act_z_m",
+    *OBS_COLUMNS,
+)
+PLC_FILE, MOCAP_FILE, LOOP_FILE, INDEX_FILE = "plc_scope.csv", "vicon.csv", "policy_loop.csv", "episodes.csv"
+_EPOCH = datetime(2026, 1, 5, 9, 0, 0, tzinfo=UTC)  # Scope start time of the first emulated episode
+
+
+def _num(x: float) -> str:
+    return repr(float(x))
+
+
+class LoopLog:
+    """A policy-loop log as arrays: ``cols[name]`` (n,) for each of :data:`LOOP_COLUMNS`."""
+
+    def __init__(self, cols: dict[str, np.ndarray], path: str | os.PathLike = "") -> None:
+        self.cols, self.path = cols, str(path)
+
+    def __len__(self) -> int:
+        return int(self.cols["k"].shape[0])
+
+    @property
+    def observations(self) -> np.ndarray:
+        return np.stack([self.cols[c] for c in OBS_COLUMNS], axis=1)
+
+    @property
+    def actions_m(self) -> np.ndarray:
+        return np.stack([self.cols[c] for c in ("act_x_m", "act_y_m", "act_z_m")], axis=1)
+
+
+def write_loop_log(path: str | os.PathLike, records, homing: list[bool]) -> None:
+    """Write :class:`~cdprl.hardware.live.CycleRecord` rows (+ homing flags) as ``policy_loop.csv``."""
+    buf = io.StringIO()
+    buf.write("# cdprl policy-loop log v1: one row per action cycle; lengths m, times ms, obs paper §3.4\n")
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(LOOP_COLUMNS)
+    for r, h in zip(records, homing, strict=True):
+        w.writerow(
+            [
+                r.k,
+                r.seq,
+                r.plc_cycle,
+                r.t_o,
+                _num(r.t_r_s * 1e3),
+                _num(r.t_c_s * 1e3),
+                _num(r.t_d1_ms),
+                _num(r.t_d2_ms),
+                int(r.held),
+                int(h),
+                *(_num(v) for v in r.action_m),
+                *(_num(v) for v in r.observation),
+            ]
+        )
+    with atomic_path(path) as tmp:
+        tmp.write_text(buf.getvalue(), encoding="utf-8")
+
+
+def read_loop_log(path: str | os.PathLike) -> LoopLog:
+    """Read ``policy_loop.csv``; a missing column or a malformed number is one line naming the file."""
+    p = Path(path)
+    try:
+        lines = [ln for ln in p.read_text(encoding="utf-8").splitlines() if ln and not ln.startswith("#")]
+    except OSError as exc:
+        raise CdprlError(f"{p}: cannot read the policy-loop log ({exc.strerror})") from None
+    rows = list(csv.reader(lines))
+    if not rows:
+        raise CdprlError(f"{p}: empty policy-loop log")
+    header, data = rows[0], rows[1:]
+    missing = [c for c in LOOP_COLUMNS if c not in header]
+    if missing:
+        raise CdprlError(f"{p}: policy-loop log lacks column(s) {missing[:3]}")
+    if not data:
+        raise CdprlError(f"{p}: policy-loop log has no rows")
+    cols: dict[str, np.ndarray] = {}
+    for c in LOOP_COLUMNS:
+        j = header.index(c)
+        try:
+            cols[c] = np.array([float(r[j]) for r in data])
+        except (ValueError, IndexError):
+            bad = next(i for i, r in enumerate(data) if len(r) <= j or not _is_float(r[j]))
+            raise CdprlError(f"{p}: line {bad + 2}: column {c}: not a number") from None
+    for c in ("k", "seq", "plc_cycle", "t_o", "held", "homing"):
+        cols[c] = cols[c].astype(np.int64)
+    return LoopLog(cols, p)
+
+
+def _is_float(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
+
+
+def write_plc_scope(
+    path: str | os.PathLike, log: PlcLog, episode: int, symbols: PlcSymbols | None = None
+) -> None:
+    """The PLC log as a Scope View CSV (mm for lengths, as TwinCAT writes them); start time per episode."""
+    from cdprl.hardware.replay import plc_log_to_scope_channels
+    from cdprl.hardware.tc3scope import datetime_to_filetime, write_tc3_scope_csv
+
+    s = symbols or PlcSymbols()
+    ch, units = plc_log_to_scope_channels(log, s)
+    t_ms = log.t_s * 1e3
+    if log.comp_cum_m is not None:
+        for i in range(3):
+            ch[element(s.comp_cum, i + 1)] = (t_ms, log.comp_cum_m[:, i] / s.length_unit_m)
+            units[element(s.comp_cum, i + 1)] = "mm"
+    if log.seq_ack is not None:
+        ch[s.seq_ack] = (t_ms, log.seq_ack.astype(np.int64))
+    start = datetime_to_filetime(_EPOCH + timedelta(minutes=episode))
+    write_tc3_scope_csv(path, ch, start, units=units)
+
+
+def write_episode_index(root: str | os.PathLike, rows: list[tuple[str, str, int]]) -> None:
+    """``episodes.csv`` of (episode folder, trajectory name, repeat)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(("episode", "trajectory", "repeat"))
+    w.writerows(rows)
+    with atomic_path(Path(root) / INDEX_FILE) as tmp:
+        tmp.write_text(buf.getvalue(), encoding="utf-8")
+
+
+def episode_dirs(root: str | os.PathLike) -> list[tuple[str, str, int]]:
+    """(episode folder, trajectory, repeat) from ``root/episodes.csv``, each folder checked for its files."""
+    r = Path(root)
+    idx = r / INDEX_FILE
+    if not idx.is_file():
+        raise CdprlError(f"{r}: no {INDEX_FILE} (lab recording folder layout: see cdprl.lab.recordings)")
+    rows = list(csv.reader(idx.read_text(encoding="utf-8").splitlines()))
+    if not rows or rows[0][:3] != ["episode", "trajectory", "repeat"]:
+        raise CdprlError(f"{idx}: header must be 'episode,trajectory,repeat'")
+    out = []
+    for n, row in enumerate(rows[1:], 2):
+        if len(row) < 3 or not row[2].strip().lstrip("-").isdigit():
+            raise CdprlError(f"{idx}: line {n}: expected episode,trajectory,repeat")
+        d = r / row[0]
+        for f in (PLC_FILE, MOCAP_FILE, LOOP_FILE):
+            if not (d / f).is_file():
+                raise CdprlError(f"{d}: missing {f}")
+        out.append((row[0], row[1], int(row[2])))
+    if not out:
+        raise CdprlError(f"{idx}: no episodes")
+    return out

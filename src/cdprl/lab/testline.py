@@ -1,0 +1,186 @@
+"""``cdprl lab evaluate``: the test line (0,0,0) -> (0.5, 1, 1) m through the PLC link (paper §4.3-4.5).
+
+Controllers: ``open_loop`` and ``open_loop_tension`` (no policy; the tension-distribution form
+pre-compensates cable stretch on the nominal model) and ``drl`` (open-loop base + the experiment policy in
+the 40 ms loop, eq. 16-17). Each run is recorded in the lab layout (:mod:`cdprl.lab.recordings`) and
+scored the way a lab scores it: the Vicon log matched to the Scope log (§4.2), errors = Vicon - reference.
+
+Series (CSV, Scope samples during move and hold, PLC clock): t_s, ref_{x,y,z}_m, vicon_*, true_* (the
+plant's pose; emulation only), comp_* (compensation applied, aCompCum), and the position estimates of
+Fig. 11: fk_* (forward kinematics of the encoder lengths on the nominal model), fk_elastic_* (the same
+lengths lengthened by the measured tension over the nominal stiffness, relative to the start), drl_*
+(reference + cumulative compensation).
+
+Metrics: end-point error per axis and its norm (Vicon minus reference, mean over the last ``END_WINDOW_S``
+of the hold), and the RMS error along the move; ``true_`` versions from the plant's pose.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cdprl.errors import CdprlError
+from cdprl.io import atomic_path
+
+__all__ = ["CONTROLLERS", "END_WINDOW_S", "estimates", "evaluate_testline", "testline_metrics"]
+
+CONTROLLERS = ("open_loop", "open_loop_tension", "drl")
+END_WINDOW_S = 0.5  # end-point error: mean over the last 0.5 s of the hold (Vicon noise 0.1 mm)
+AXES = ("x", "y", "z")
+
+
+def _policy_factory(controller: str, policy_dir: str | None, bound: float):
+    if controller != "drl":
+        zero = np.zeros(3)
+        return lambda o: lambda obs: zero
+    if policy_dir is None:
+        raise CdprlError("lab evaluate: controller 'drl' needs --policy DIR")
+    from cdprl.policy import load_policy
+
+    pol = load_policy(policy_dir)
+    return lambda o: lambda obs: pol.act(obs.astype(np.float32)).astype(np.float64) * bound
+
+
+def estimates(
+    robot, enc_m: np.ndarray, tension_n: np.ndarray, stiffness_n: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Forward kinematics of the encoder lengths (N, m), plain and elastic-corrected (Fig. 11).
+
+    Elastic: l = l_enc + (f l_enc - f_0 l_enc,0) / EA, the stretch relative to the first sample (the
+    encoders are homed with the robot loaded at rest), EA the nominal stiffness [N].
+    """
+    from cdprl.kinematics import forward_kinematics
+
+    fk = forward_kinematics(robot, enc_m, robot.home)
+    stretched = enc_m + (tension_n * enc_m - tension_n[:1] * enc_m[:1]) / stiffness_n
+    fk_el = forward_kinematics(robot, stretched, robot.home)
+    return fk[:, :3], fk_el[:, :3]
+
+
+def testline_metrics(
+    t: np.ndarray, err: np.ndarray, move: tuple[float, float], prefix: str = ""
+) -> dict[str, float]:
+    """End-point error per axis (mean of the last END_WINDOW_S before ``move[1]`` + hold) and RMS on the move.
+
+    ``err`` (N, 3) m; ``move`` = (start, end of hold) PLC times. Results in mm.
+    """
+    t0, t1 = move
+    end = (t > t1 - END_WINDOW_S) & (t <= t1)
+    on = (t >= t0) & (t <= t1)
+    if not end.any() or not on.any():
+        raise CdprlError("lab evaluate: the series does not cover the test line's move and hold")
+    e_end = err[end].mean(axis=0) * 1e3
+    out = {f"{prefix}end_{a}_mm": float(abs(e_end[i])) for i, a in enumerate(AXES)}
+    out[f"{prefix}end_mm"] = float(np.linalg.norm(e_end))
+    out[f"{prefix}rms_mm"] = float(np.sqrt(np.mean(np.sum(err[on] ** 2, axis=1))) * 1e3)
+    for i, a in enumerate(AXES):
+        out[f"{prefix}rms_{a}_mm"] = float(np.sqrt(np.mean(err[on, i] ** 2)) * 1e3)
+    return out
+
+
+def evaluate_testline(
+    cfg: dict[str, Any],
+    controller: str,
+    policy_dir: str | None,
+    label: str,
+    seed: int,
+    out_dir: str | os.PathLike,
+) -> dict[str, Any]:
+    """Run the test line under ``controller``; write recordings, ``series.csv`` and ``metrics.json``."""
+    from cdprl.hardware.match import interp_nan, match_timelines
+    from cdprl.hardware.nexus import read_nexus_trajectories
+    from cdprl.hardware.replay import read_plc_scope
+    from cdprl.lab.build import match_config
+    from cdprl.lab.record import LabContext, write_recording
+    from cdprl.lab.recordings import MOCAP_FILE, PLC_FILE, write_episode_index
+
+    if controller not in CONTROLLERS:
+        raise CdprlError(f"lab evaluate: unknown controller '{controller}' (choose from {list(CONTROLLERS)})")
+    ctx = LabContext.from_config(cfg)
+    base = "open_loop_tension" if controller == "open_loop_tension" else "open_loop"
+    factory = _policy_factory(controller, policy_dir, ctx.bound)
+    seq = np.random.SeedSequence([int(cfg["collect"]["seed"]), 3, int(seed)])
+    plc, link = ctx.open_plc()
+    try:
+        rec = ctx.run(plc, link, "test_line", base, factory, seq)
+    finally:
+        link.close()
+        plc.stop()
+    out = Path(out_dir)
+    write_recording(out, "test_line", rec, episode=900_000 + int(seed))
+    write_episode_index(out, [("test_line", "test_line", int(seed))])
+    # score from the files, as a lab would
+    plc_log = read_plc_scope(out / "test_line" / PLC_FILE)
+    mocap = read_nexus_trajectories(out / "test_line" / MOCAP_FILE)
+    res = match_timelines(plc_log.t_s, plc_log.ref_pos_m, mocap.t_s, mocap.position_m, match_config(cfg))
+    if not res.ok:
+        raise CdprlError(f"{out / 'test_line'}: timeline match failed: {res.reason}")
+    t = plc_log.t_s
+    vicon = interp_nan(mocap.t_s, mocap.position_m, res.mocap_time(t), 1.5 / mocap.rate_hz)
+    tl = cfg["trajectories"]["experiment"]["test_line"]
+    rest = ctx.timing.rest_s
+    move = (rest, rest + float(tl["duration_s"]) + float(tl["hold_s"]))
+    sel = (t >= move[0] - 0.2) & (t <= move[1]) & ~np.isnan(vicon).any(axis=1)
+    t, vicon = t[sel], vicon[sel]
+    ref, true = plc_log.ref_pos_m[sel], rec.true_pose[sel, :3]
+    comp = plc_log.comp_cum_m[sel] if plc_log.comp_cum_m is not None else np.zeros_like(ref)
+    fk, fk_el = estimates(
+        ctx.robot, plc_log.enc_len_m[sel], plc_log.tension_n[sel], ctx.robot.cable["stiffness"]
+    )
+    series = {
+        "t_s": t[:, None],
+        "ref": ref,
+        "vicon": vicon,
+        "true": true,
+        "comp": comp,
+        "fk": fk,
+        "fk_elastic": fk_el,
+        "drl": ref + comp,
+    }
+    _write_series(out / "series.csv", series)
+    metrics = {
+        "label": label,
+        "controller": controller,
+        "seed": int(seed),
+        "match_offset_ms": res.offset_s * 1e3,
+        "match_cost_mm": res.cost_mm,
+    }
+    metrics.update(testline_metrics(t, vicon - ref, move))
+    metrics.update(testline_metrics(t, true - ref, move, prefix="true_"))
+    for name in ("fk", "fk_elastic", "drl"):  # position estimates vs the Vicon measurement (Fig. 11)
+        e = series[name] - vicon
+        on = (t >= move[0]) & (t <= move[1])
+        for i, a in enumerate(AXES):
+            metrics[f"est_{name}_rms_{a}_mm"] = float(np.sqrt(np.mean(e[on, i] ** 2)) * 1e3)
+    for i, a in enumerate(AXES):
+        e = ref - vicon
+        on = (t >= move[0]) & (t <= move[1])
+        metrics[f"est_command_rms_{a}_mm"] = float(np.sqrt(np.mean(e[on, i] ** 2)) * 1e3)
+    with atomic_path(out / "metrics.json") as tmp:
+        tmp.write_text(json.dumps(metrics, indent=1) + "\n")
+    return metrics
+
+
+def _write_series(path: Path, series: dict[str, np.ndarray]) -> None:
+    names, cols = [], []
+    for k, v in series.items():
+        if k == "t_s":
+            names.append("t_s")
+        else:
+            names += [f"{k}_{a}_m" for a in AXES]
+        cols.append(v)
+    data = np.hstack(cols)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(names)
+    for row in data:
+        w.writerow([repr(float(v)) for v in row])
+    with atomic_path(path) as tmp:
+        tmp.write_text(buf.getvalue(), encoding="utf-8")

@@ -1,0 +1,105 @@
+# Stage "lab" (paper §4): behaviour episodes through the PLC adapter (emulated lab over loopback ADS, or a
+# real lab's exports in lab.replay_dir), timeline matching into the experiment dataset, the experiment
+# policy, and the test line under open loop, open loop + tension form and DRL through the same link.
+
+
+rule lab_record:
+    input:
+        robots=robot_files(),
+        src=SRC_FILES,
+        lock=LOCK,
+    output:
+        directory(f"{OUT}/lab/{{recset}}/shard{{shard}}"),
+    log:
+        f"{OUT}/logs/lab/{{recset}}_shard{{shard}}.log",
+    benchmark:
+        f"{OUT}/benchmarks/lab/{{recset}}_shard{{shard}}.tsv"
+    wildcard_constraints:
+        recset="recordings|recordings_noadj",
+        shard=r"\d+",
+    conda:
+        CONDA_ENV
+    params:
+        cfg=lambda wc: lab_cfg_json(wc.recset),
+        shards=lambda wc: lab_shards(wc.recset),
+        adjust=lambda wc: (
+            "--set-timing-adjustment false" if wc.recset == "recordings_noadj" else ""
+        ),
+    shell:
+        "cdprl lab record --config {params.cfg:q} --out {output} --shard {wildcards.shard} "
+        "--shards {params.shards} {params.adjust} --no-progress > {log} 2>&1"
+
+
+rule lab_dataset:
+    input:
+        recordings=lab_recordings(),
+        src=SRC_FILES,
+    output:
+        dataset=f"{OUT}/lab/dataset.h5",
+        report=f"{OUT}/lab/match_report.csv",
+    log:
+        f"{OUT}/logs/lab/dataset.log",
+    benchmark:
+        f"{OUT}/benchmarks/lab/dataset.tsv"
+    conda:
+        CONDA_ENV
+    params:
+        cfg=cfg_json("mdp", "collect", "lab"),
+    shell:
+        "cdprl lab dataset --config {params.cfg:q} --recordings {input.recordings} "
+        "--out {output.dataset} --report {output.report} > {log} 2>&1"
+
+
+rule train_experiment:
+    input:
+        dataset=f"{OUT}/lab/dataset.h5",
+        src=SRC_FILES,
+        lock=LOCK,
+    output:
+        policy=f"{OUT}/lab/policies/experiment/seed{{seed}}/policy.safetensors",
+        sidecar=f"{OUT}/lab/policies/experiment/seed{{seed}}/policy.json",
+        log_csv=f"{OUT}/lab/policies/experiment/seed{{seed}}/log.csv",
+    log:
+        f"{OUT}/logs/train/experiment_seed{{seed}}.log",
+    benchmark:
+        f"{OUT}/benchmarks/train/experiment_seed{{seed}}.tsv"
+    wildcard_constraints:
+        seed=r"\d+",
+    conda:
+        CONDA_ENV
+    threads: 1
+    params:
+        sets=lambda wc: iql_sets("experiment", int(wc.seed)),
+        outdir=lambda wc, output: os.path.dirname(output.policy),
+    shell:
+        "rm -rf {params.outdir}/checkpoint.json {params.outdir}/checkpoints && "
+        "cdprl train --dataset {input.dataset} --preset experiment --out {params.outdir} {params.sets} "
+        "--no-progress > {log} 2>&1"
+
+
+rule lab_evaluate:
+    input:
+        policy=lambda wc: lab_eval_policy(wc.controller, wc.seed),
+        robots=robot_files(),
+        src=SRC_FILES,
+    output:
+        metrics=f"{OUT}/lab/eval/{{controller}}/seed{{seed}}/metrics.json",
+        series=f"{OUT}/lab/eval/{{controller}}/seed{{seed}}/series.csv",
+    log:
+        f"{OUT}/logs/lab/eval_{{controller}}_seed{{seed}}.log",
+    benchmark:
+        f"{OUT}/benchmarks/lab/eval_{{controller}}_seed{{seed}}.tsv"
+    wildcard_constraints:
+        controller="open_loop|open_loop_tension|drl",
+        seed=r"\d+",
+    conda:
+        CONDA_ENV
+    params:
+        cfg=lab_cfg_json("recordings"),
+        policy=lambda wc, input: (
+            f"--policy {os.path.dirname(input.policy[0])}" if input.policy else ""
+        ),
+        outdir=lambda wc, output: os.path.dirname(output.metrics),
+    shell:
+        "cdprl lab evaluate --config {params.cfg:q} --controller {wildcards.controller} {params.policy} "
+        "--seed {wildcards.seed} --out {params.outdir} > {log} 2>&1"
