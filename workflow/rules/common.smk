@@ -135,7 +135,7 @@ def _set_value(v):
 
 # ---- lab stage (workflow/rules/lab.smk) ----------------------------------------------------------------
 LAB_KEYS = ("lab_robot", "plant", "mdp", "collect", "trajectories", "lab")
-LAB_CONTROLLERS = ("open_loop", "open_loop_tension", "drl")
+LAB_CONTROLLERS = ("open_loop", "open_loop_tension", "calibrated", "drl")
 
 
 def lab_cfg_json(recset):
@@ -174,9 +174,18 @@ def lab_recordings(recset="recordings"):
 
 
 def lab_eval_policy(controller, seed):
-    if controller != "drl":
-        return []
-    return [f"{OUT}/lab/policies/experiment/seed{seed}/policy.safetensors"]
+    """The test line's extra input: the DRL policy, or the dataset the calibrated baseline is fitted to."""
+    if controller == "drl":
+        return [f"{OUT}/lab/policies/experiment/seed{seed}/policy.safetensors"]
+    if controller == "calibrated":
+        return [f"{OUT}/lab/dataset.h5"]
+    return []
+
+
+def lab_eval_arg(controller, files):
+    if controller == "drl":
+        return f"--policy {os.path.dirname(files[0])}"
+    return f"--dataset {files[0]}" if controller == "calibrated" else ""
 
 
 def lab_eval_files(name="metrics.json"):

@@ -90,15 +90,13 @@ rule lab_evaluate:
     benchmark:
         f"{OUT}/benchmarks/lab/eval_{{controller}}_seed{{seed}}.tsv"
     wildcard_constraints:
-        controller="open_loop|open_loop_tension|drl",
+        controller="open_loop|open_loop_tension|calibrated|drl",
         seed=r"\d+",
     conda:
         CONDA_ENV
     params:
         cfg=lab_cfg_json("recordings"),
-        policy=lambda wc, input: (
-            f"--policy {os.path.dirname(input.policy[0])}" if input.policy else ""
-        ),
+        policy=lambda wc, input: lab_eval_arg(wc.controller, input.policy),
         outdir=lambda wc, output: os.path.dirname(output.metrics),
     shell:
         "cdprl lab evaluate --config {params.cfg:q} --controller {wildcards.controller} {params.policy} "

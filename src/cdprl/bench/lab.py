@@ -7,9 +7,16 @@
   13-17 ms), measured in the same run; ``by_name_over_handles`` is the ratio of the medians.
 * ``match_ms`` — :func:`match_timelines` on one synthetic 10 s episode (500 Hz PLC, 100 Hz mocap, 0.1 mm
   noise, -247.3 ms offset), median of 3; ``match_error_ms`` its error.
+* ``lab_episode_rtf`` — simulated seconds per wall second of one emulated-lab episode (the test line of
+  config/ci.yaml with its rest phases, open loop, lab robot): the Exudyn plant behind the lock-stepped PLC,
+  the 40 ms loop over loopback ADS and the Vicon recorder (:mod:`cdprl.lab.session`);
+  ``plant_only_rtf`` — the same plant stepped through the same reference with no PLC, ADS or recorder,
+  in the same run; ``adapter_overhead`` = plant_only_rtf / lab_episode_rtf (1 = free).
 """
 
 from __future__ import annotations
+
+import time
 
 import numpy as np
 
@@ -56,6 +63,38 @@ def _episode(offset_s: float = -0.2473, seed: int = 0):
     return tp, path(tp), tm, pm
 
 
+def _lab_episode() -> dict[str, float]:
+    from cdprl.bench.collect import _ci_config
+    from cdprl.config import load_config
+    from cdprl.hardware.plant_stepper import ExudynStepper
+    from cdprl.lab.record import LabContext
+
+    ctx = LabContext.from_config(load_config(str(_ci_config())))
+    traj = ctx.trajectory("test_line")
+    zero = np.zeros(3)
+    plc, link = ctx.open_plc()
+    try:
+        t0 = time.perf_counter()
+        ctx.run(plc, link, "test_line", "open_loop", lambda o: lambda obs: zero, np.random.SeedSequence(0))
+        lab_s = time.perf_counter() - t0
+    finally:
+        link.close()
+        plc.stop()
+    dt = ctx.timing.dt_plc
+    t0 = time.perf_counter()
+    st = ExudynStepper(ctx.robot, ctx.truth, traj, "open_loop", dt, seed=0)
+    n = int(round(traj.duration / dt))
+    for k in range(1, n + 1):
+        st.step(k * dt, zero)
+    plant_s = time.perf_counter() - t0
+    return {
+        "lab_episode_sim_s": traj.duration,
+        "lab_episode_rtf": traj.duration / lab_s,
+        "plant_only_rtf": traj.duration / plant_s,
+        "adapter_overhead": lab_s / plant_s,
+    }
+
+
 def run() -> dict:
     clock = SystemClock()
     res: dict[str, float | int] = {}
@@ -80,4 +119,5 @@ def run() -> dict:
     assert result is not None
     res["match_ms"] = float(np.median(times) * 1e3)
     res["match_error_ms"] = float(abs(result.offset_s + 0.2473) * 1e3)
+    res.update(_lab_episode())
     return res

@@ -8,7 +8,8 @@ recording layout of :mod:`cdprl.lab.recordings`.
 timelines (§4.2) and writes the experiment dataset; unmatched episodes are listed in the report, not kept.
 ROOT may be an emulated recording folder or a real lab's export folder (``lab.replay_dir``).
 
-``cdprl lab evaluate --config CFG --controller C [--policy DIR] --seed S --out DIR`` runs the test line
+``cdprl lab evaluate --config CFG --controller C [--policy DIR | --dataset FILE.h5] --seed S --out DIR``
+runs the test line
 through the PLC link and writes its recording, ``series.csv`` and ``metrics.json``.
 
 ``cdprl lab match --plc PLC.csv --mocap MOCAP.csv [--json]`` relates the PLC log's clock to the
@@ -71,8 +72,9 @@ def _add_record(sub) -> None:
     d.add_argument("--report", required=True, help="match report CSV to write")
     e = sub.add_parser("evaluate", help="the test line through the PLC link")
     add_config_argument(e)
-    e.add_argument("--controller", required=True, help="open_loop | open_loop_tension | drl")
+    e.add_argument("--controller", required=True, help="open_loop | open_loop_tension | calibrated | drl")
     e.add_argument("--policy", default=None, help="policy folder (drl)")
+    e.add_argument("--dataset", default=None, help="experiment dataset (calibrated: m* is fitted to it)")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--label", default=None)
     e.add_argument("--out", required=True, help="output folder")
@@ -115,9 +117,8 @@ def _dataset(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     from cdprl.lab.testline import evaluate_testline
 
-    m = evaluate_testline(
-        _config(args), args.controller, args.policy, args.label or args.controller, args.seed, args.out
-    )
+    cfg, label = _config(args), args.label or args.controller
+    m = evaluate_testline(cfg, args.controller, args.policy, label, args.seed, args.out, args.dataset)
     print(json.dumps({k: m[k] for k in ("controller", "seed", "end_mm", "rms_mm")}))
     return 0
 

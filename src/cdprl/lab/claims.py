@@ -41,7 +41,7 @@ __all__ = [
     "write_lab_table",
 ]
 
-CONTROLLERS = ("open_loop", "open_loop_tension", "drl")
+CONTROLLERS = ("open_loop", "open_loop_tension", "calibrated", "drl")
 LAB_METRICS = ("end_x_mm", "end_y_mm", "end_z_mm", "end_mm", "rms_mm")
 EST_METRICS = tuple(f"est_{e}_rms_{a}_mm" for e in ("command", "drl", "fk", "fk_elastic") for a in "xyz")
 LAB_COLUMNS = ("controller", "metric", "n_seeds", "mean", "ci95", "paper")
@@ -147,7 +147,8 @@ def claim_c2(cells: Sequence[ResultCell]) -> Claim:
         "form, at the end point and along the path (paper §4.4, Fig. 10)",
         ["DRL's 95 % CI of end_mm and of rms_mm entirely below each baseline's"],
     )
-    claim.missing = [f"{c} {m}" for c in CONTROLLERS for m in ("end_mm", "rms_mm") if (c, m) not in by]
+    need = ("open_loop", "open_loop_tension", "drl")
+    claim.missing = [f"{c} {m}" for c in need for m in ("end_mm", "rms_mm") if (c, m) not in by]
     if claim.missing:
         return claim
     for m in ("end_mm", "rms_mm"):

@@ -1,8 +1,11 @@
 """``cdprl lab evaluate``: the test line (0,0,0) -> (0.5, 1, 1) m through the PLC link (paper §4.3-4.5).
 
 Controllers: ``open_loop`` and ``open_loop_tension`` (no policy; the tension-distribution form
-pre-compensates cable stretch on the nominal model) and ``drl`` (open-loop base + the experiment policy in
-the 40 ms loop, eq. 16-17). Each run is recorded in the lab layout (:mod:`cdprl.lab.recordings`) and
+pre-compensates cable stretch on the nominal model), ``drl`` (open-loop base + the experiment policy in
+the 40 ms loop, eq. 16-17) and ``calibrated``, a baseline beyond the paper: eq. (15) without noise,
+act = m* dx_ref, with the three coefficients m* fitted by least squares to the experiment dataset
+(:func:`fit_compensation`) — what a 3-parameter calibration learns from the same recordings. Each run
+is recorded in the lab layout (:mod:`cdprl.lab.recordings`) and
 scored the way a lab scores it: the Vicon log matched to the Scope log (§4.2), errors = Vicon - reference.
 
 Series (CSV, Scope samples during move and hold, PLC clock): t_s, ref_{x,y,z}_m, vicon_*, true_* (the
@@ -29,23 +32,50 @@ import numpy as np
 from cdprl.errors import CdprlError
 from cdprl.io import atomic_path
 
-__all__ = ["CONTROLLERS", "END_WINDOW_S", "estimates", "evaluate_testline", "testline_metrics"]
+__all__ = [
+    "CONTROLLERS",
+    "END_WINDOW_S",
+    "estimates",
+    "evaluate_testline",
+    "fit_compensation",
+    "testline_metrics",
+]
 
-CONTROLLERS = ("open_loop", "open_loop_tension", "drl")
+CONTROLLERS = ("open_loop", "open_loop_tension", "calibrated", "drl")
 END_WINDOW_S = 0.5  # end-point error: mean over the last 0.5 s of the hold (Vicon noise 0.1 mm)
 AXES = ("x", "y", "z")
 
 
-def _policy_factory(controller: str, policy_dir: str | None, bound: float):
-    if controller != "drl":
-        zero = np.zeros(3)
-        return lambda o: lambda obs: zero
-    if policy_dir is None:
-        raise CdprlError("lab evaluate: controller 'drl' needs --policy DIR")
-    from cdprl.policy import load_policy
+def fit_compensation(dataset: str | os.PathLike) -> np.ndarray:
+    """m* (3,): per axis, the least-squares fit of the uncompensated error e0 = (p - p_ref) - act_cum
+    (Vicon, from the dataset's infos) by -m* d, with d the reference displacement since the episode's
+    first transition; eq. (15)'s act_cum = m d then cancels it."""
+    from cdprl.dataset import read_dataset
 
-    pol = load_policy(policy_dir)
-    return lambda o: lambda obs: pol.act(obs.astype(np.float32)).astype(np.float64) * bound
+    ds = read_dataset(dataset)
+    inf, ids = ds.infos, ds.episode_ids
+    first = np.r_[0, np.flatnonzero(np.diff(ids)) + 1]
+    start = np.repeat(inf["p_ref"][first], np.diff(np.r_[first, ids.shape[0]]), axis=0)
+    d = inf["p_ref"] - start
+    e0 = inf["p"] - inf["p_ref"] - inf["act_cum"]
+    return -(e0 * d).sum(axis=0) / np.maximum((d * d).sum(axis=0), 1e-12)
+
+
+def _policy_factory(controller: str, policy_dir: str | None, dataset: str | None, bound: float):
+    if controller == "drl":
+        if policy_dir is None:
+            raise CdprlError("lab evaluate: controller 'drl' needs --policy DIR")
+        from cdprl.policy import load_policy
+
+        pol = load_policy(policy_dir)
+        return lambda o: lambda obs: pol.act(obs.astype(np.float32)).astype(np.float64) * bound
+    if controller == "calibrated":
+        if dataset is None:
+            raise CdprlError("lab evaluate: controller 'calibrated' needs --dataset FILE.h5")
+        m = fit_compensation(dataset)
+        return lambda o: lambda obs: np.zeros(3) if o.homing else m * o.dx_ref
+    zero = np.zeros(3)
+    return lambda o: lambda obs: zero
 
 
 def estimates(
@@ -92,6 +122,7 @@ def evaluate_testline(
     label: str,
     seed: int,
     out_dir: str | os.PathLike,
+    dataset: str | None = None,
 ) -> dict[str, Any]:
     """Run the test line under ``controller``; write recordings, ``series.csv`` and ``metrics.json``."""
     from cdprl.hardware.match import interp_nan, match_timelines
@@ -105,7 +136,7 @@ def evaluate_testline(
         raise CdprlError(f"lab evaluate: unknown controller '{controller}' (choose from {list(CONTROLLERS)})")
     ctx = LabContext.from_config(cfg)
     base = "open_loop_tension" if controller == "open_loop_tension" else "open_loop"
-    factory = _policy_factory(controller, policy_dir, ctx.bound)
+    factory = _policy_factory(controller, policy_dir, dataset, ctx.bound)
     seq = np.random.SeedSequence([int(cfg["collect"]["seed"]), 3, int(seed)])
     plc, link = ctx.open_plc()
     try:
