@@ -141,8 +141,9 @@ iql:
     # Ablation paper_actor_state restores the paper's policy input.
     actor_exclude_obs: [27, 28, 29]
   experiment:                   # Table 1 (preset "experiment"); rewards 0.04 r + 2.8 applied by the data stage
-    policy_lr: 3.0e-5
-    value_lr: 1.0e-5
+    # QUICK-SCALE DEVIATION (as for sim): 3e-4 instead of the paper's 3e-5 / 1e-5 for the 5k steps here.
+    policy_lr: 3.0e-4
+    value_lr: 3.0e-4
     policy_update_period: 1
     discount: 0.99
     beta: 5.0

@@ -189,3 +189,57 @@ def test_without_timing_adjustment_the_observation_phase_is_arbitrary(lab_cfg, t
     log = read_loop_log(tmp_path / folder / LOOP_FILE)
     assert len(set(log.cols["t_o"])) == 1  # a fixed phase, drawn per episode
     assert np.all(log.cols["plc_cycle"] % 20 == log.cols["t_o"] - 1)
+
+
+def test_calibration_fit_recovers_a_linear_error(tmp_path) -> None:
+    """fit_compensation: data whose uncompensated error is exactly -m d give back m (known answer)."""
+    from cdprl.dataset import synthetic_dataset, write_dataset
+    from cdprl.lab.testline import fit_compensation
+
+    arrays, infos, attrs = synthetic_dataset(n_episodes=3, steps=40)
+    rng = np.random.default_rng(0)
+    ids = arrays["episode_ids"]
+    m = np.array([0.008, 0.0125, -0.006])
+    p_ref = np.cumsum(rng.normal(0, 0.01, (ids.size, 3)), axis=0)
+    first = np.r_[0, np.flatnonzero(np.diff(ids)) + 1]
+    start = np.repeat(p_ref[first], np.diff(np.r_[first, ids.size]), axis=0)
+    act_cum = rng.normal(0, 1e-3, (ids.size, 3))
+    infos = {**infos, "p_ref": p_ref, "act_cum": act_cum, "p": p_ref + act_cum - m * (p_ref - start)}
+    write_dataset(tmp_path / "d.h5", arrays, infos, attrs)
+    np.testing.assert_allclose(fit_compensation(tmp_path / "d.h5"), m, rtol=1e-9)
+
+
+def _metrics(controller: str, seed: int, end: float, rms: float) -> dict:
+    m = {"controller": controller, "seed": seed, "end_mm": end, "rms_mm": rms}
+    m.update({f"end_{a}_mm": end / np.sqrt(3) for a in "xyz"})
+    m.update({f"est_{e}_rms_{a}_mm": 1.0 + (e == "fk") for e in ("command", "drl", "fk") for a in "xyz"})
+    return m
+
+
+def test_lab_claims_and_ablation_rows(tmp_path) -> None:
+    """C2 from known test-line numbers; the lab table feeds the ablation comparison (kind test_line)."""
+    import json
+
+    from cdprl.figures import build
+    from cdprl.lab.claims import claim_c2, claim_c3, lab_table, load_lab_metrics, write_lab_table
+
+    paths = []
+    for c, end, rms in (("open_loop", 15.0, 10.0), ("open_loop_tension", 13.0, 9.0), ("drl", 8.0, 6.0)):
+        for s in (0, 1, 2):
+            p = tmp_path / f"{c}_{s}.json"
+            p.write_text(json.dumps(_metrics(c, s, end + 0.1 * s, rms + 0.1 * s)))
+            paths.append(p)
+    cells = lab_table(load_lab_metrics(paths))
+    c2 = claim_c2(cells)
+    assert c2.verdict == "REPRODUCED" and len(c2.checks) == 4
+    assert claim_c3(cells).verdict == "REPRODUCED"  # DRL estimate 1 mm vs FK 2 mm on every axis
+    worse = lab_table(load_lab_metrics(paths[:6]) + [_metrics("drl", s, 14.0 + s, 9.5) for s in (0, 1, 2)])
+    assert claim_c2(worse).verdict == "NOT REPRODUCED"
+    (tmp_path / "run" / "tables").mkdir(parents=True)
+    table = tmp_path / "run" / "tables" / "lab_table.csv"
+    write_lab_table(cells, table, table.with_suffix(".md"))
+    build("ablations", [table], tmp_path / "abl.csv")
+    rows = list(csv.DictReader(open(tmp_path / "abl.csv")))
+    assert {r["kind"] for r in rows} == {"test_line"} and len(rows) == 3
+    drl = next(r for r in rows if r["controller"] == "drl")
+    assert float(drl["mean"]) == pytest.approx(6.1)

@@ -67,7 +67,7 @@ rule fig_lab:
     output:
         png=report(
             f"{OUT}/figures/{{labfig}}.png",
-            caption="../report/{labfig}.rst",
+            caption="../report/fig_lab.rst",
             category="Experiment",
         ),
         pdf=f"{OUT}/figures/{{labfig}}.pdf",

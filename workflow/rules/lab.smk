@@ -44,7 +44,7 @@ rule lab_dataset:
     conda:
         CONDA_ENV
     params:
-        cfg=cfg_json("mdp", "collect", "lab"),
+        cfg=lab_cfg_json("recordings"),
     shell:
         "cdprl lab dataset --config {params.cfg:q} --recordings {input.recordings} "
         "--out {output.dataset} --report {output.report} > {log} 2>&1"

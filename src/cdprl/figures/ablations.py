@@ -8,6 +8,9 @@ runs with::
         results/ablations/*/tables/results_table.csv --data results/ablations/ablations.csv \\
         --out results/ablations/ablations
 
+(add ``results/*/tables/lab_table.csv`` files for the experiment's test line, e.g. the
+``no_timing_adjustment`` ablation).
+
 Data file (CSV, written by :func:`build`): ``run,controller,kind,metric,n_seeds,mean,ci95``; ``run`` is the
 outdir's name (the folder holding ``tables/``); rows sorted by run, then the results table's order.
 """
@@ -33,17 +36,18 @@ COLUMNS = ("run", "controller", "kind", "metric", "n_seeds", "mean", "ci95")
 
 
 def build(inputs: Sequence[str | os.PathLike], data_path: str | os.PathLike, metric: str = "rms_mm") -> None:
-    """Write the comparison data from ``<outdir>/tables/results_table.csv`` files (one per run)."""
+    """Write the comparison data from ``<outdir>/tables/results_table.csv`` (simulation) and
+    ``<outdir>/tables/lab_table.csv`` (experiment test line, kind ``test_line``) files."""
     rows = []
     for p in sorted(Path(x) for x in inputs):
         run = p.parent.parent.name
-        for r in read_csv(p, required=("controller", "kind", "metric", "n_seeds", "mean", "ci95")):
+        for r in read_csv(p, required=("controller", "metric", "n_seeds", "mean", "ci95")):
             if r["metric"] == metric:
                 rows.append(
                     (
                         run,
                         r["controller"],
-                        r["kind"],
+                        r.get("kind", "test_line"),
                         metric,
                         int(r["n_seeds"]),
                         float(r["mean"]),
@@ -80,11 +84,11 @@ def plot(data_path: Path) -> Figure:
                 yerr=e,
                 capsize=2,
                 color=COLORS.get(c),
-                label=c if c in BASELINES else f"{c} policy",
+                label=c if c in (*BASELINES, "calibrated", "drl") else f"{c} policy",
             )
         ax.set_ylim(bottom=0.0)  # errors are >= 0; a wide CI (few seeds) may reach below
         ax.set_xticks(x, runs, rotation=15)
-        ax.set_title(f"{kind} validation trajectories")
+        ax.set_title("experiment test line" if kind == "test_line" else f"{kind} validation trajectories")
         ax.set_ylabel(f"{rows[0]['metric'].removesuffix('_mm')} error [mm]")
     axes[0].legend(loc="upper left")
     fig.subplots_adjust(left=0.08, right=0.98, bottom=0.18, top=0.9, wspace=0.25)

@@ -95,14 +95,7 @@ def write_lab_table(
     cells: Sequence[ResultCell], csv_path: str | os.PathLike, md_path: str | os.PathLike
 ) -> None:
     rows = [
-        {
-            "controller": c.controller,
-            "metric": c.metric,
-            "n_seeds": c.n_seeds,
-            "mean": f"{c.mean:.6g}",
-            "ci95": f"{c.ci95:.3g}",
-            "paper": PAPER_LAB.get((c.controller, c.metric), ""),
-        }
+        (c.controller, c.metric, c.n_seeds, c.mean, c.ci95, PAPER_LAB.get((c.controller, c.metric), ""))
         for c in cells
     ]
     write_csv(csv_path, LAB_COLUMNS, rows)
