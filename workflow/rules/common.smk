@@ -210,7 +210,12 @@ def lab_figure_inputs(wc):
 
 def lab_targets():
     """The experiment dataset, the experiment policies and the test-line evaluations."""
-    return [f"{OUT}/lab/dataset.h5", *experiment_logs(), *lab_eval_files()]
+    return [
+        f"{OUT}/lab/dataset.h5",
+        *experiment_logs(),
+        *lab_eval_files(),
+        f"{OUT}/tables/lab_table.csv",
+    ]
 
 
 # ---- figures, tables, summary, run index (workflow/rules/figures.smk) --------------------------------

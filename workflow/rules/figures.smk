@@ -89,6 +89,29 @@ rule fig_lab:
         " --dpi {params.dpi} --prov {output.prov} > {log} 2>&1"
 
 
+rule lab_table:
+    input:
+        lab_metrics=lab_eval_files(),
+        src=SRC_FILES,
+    output:
+        csv=f"{OUT}/tables/lab_table.csv",
+        md=report(
+            f"{OUT}/tables/lab_table.md",
+            caption="../report/lab_table.rst",
+            category="Tables",
+        ),
+    log:
+        f"{OUT}/logs/figures/lab_table.log",
+    benchmark:
+        f"{OUT}/benchmarks/figures/lab_table.tsv"
+    conda:
+        CONDA_ENV
+    params:
+        outdir=lambda wc, output: os.path.dirname(output.csv),
+    shell:
+        "cdprl figures tables --lab-metrics {input.lab_metrics} --outdir {params.outdir} > {log} 2>&1"
+
+
 rule tables:
     input:
         evals=evaluate_targets(),
@@ -107,12 +130,6 @@ rule tables:
         table1_md=report(
             f"{OUT}/tables/table1_iql.md",
             caption="../report/table1_iql.rst",
-            category="Tables",
-        ),
-        lab_table=f"{OUT}/tables/lab_table.csv",
-        lab_table_md=report(
-            f"{OUT}/tables/lab_table.md",
-            caption="../report/lab_table.rst",
             category="Tables",
         ),
         summary=report(

@@ -3,7 +3,8 @@ or write the tables and the claims summary.
 
     cdprl figures NAME [--inputs RESULT ...] --data DATA --out PATH_WITHOUT_EXT [--dpi N] [--prov P]
     cdprl figures tables --eval CSV ... --sidecars policy.json ... --outdir DIR --summary summary.md
-        [--lab-metrics metrics.json ... --lab-logs log.csv ...]   (the experiment stage: C2-C4, lab table)
+        [--lab-metrics metrics.json ... --lab-logs log.csv ...]   (the experiment stage: C2-C4)
+    cdprl figures tables --lab-metrics metrics.json ... --outdir DIR   (lab_table.{csv,md} only)
 """
 
 from __future__ import annotations
@@ -49,9 +50,17 @@ def _tables(args: argparse.Namespace) -> list[str]:
         write_table1,
     )
 
+    out = Path(args.outdir or ".")
+    if args.outdir and args.lab_metrics and not (args.eval or args.sidecars or args.summary):
+        from cdprl.lab.claims import lab_table, load_lab_metrics, write_lab_table
+
+        paths = [str(out / "lab_table.csv"), str(out / "lab_table.md")]
+        write_lab_table(lab_table(load_lab_metrics(sorted(args.lab_metrics))), *paths)
+        return paths
     if not (args.eval and args.sidecars and args.outdir and args.summary):
-        raise CdprlError("tables: need --eval, --sidecars, --outdir and --summary")
-    out = Path(args.outdir)
+        raise CdprlError(
+            "tables: need --eval, --sidecars, --outdir and --summary (or --lab-metrics, --outdir)"
+        )
     cells = results_table(load_eval_rows(sorted(args.eval)))
     paths = [
         str(out / f) for f in ("results_table.csv", "results_table.md", "table1_iql.csv", "table1_iql.md")
@@ -61,21 +70,11 @@ def _tables(args: argparse.Namespace) -> list[str]:
     claims = [claim_c1(cells, close_frac=args.close_frac)]
     lab_md: list[str] = []
     if args.lab_metrics or args.lab_logs:
-        from cdprl.lab.claims import (
-            claim_c2,
-            claim_c3,
-            claim_c4,
-            lab_markdown,
-            lab_table,
-            load_lab_metrics,
-            write_lab_table,
-        )
+        from cdprl.lab.claims import claim_c2, claim_c3, claim_c4, lab_markdown, lab_table, load_lab_metrics
 
         lab_cells = lab_table(load_lab_metrics(sorted(args.lab_metrics))) if args.lab_metrics else []
         claims += [claim_c2(lab_cells), claim_c3(lab_cells, args.close_frac), claim_c4(sorted(args.lab_logs))]
         if lab_cells:
-            paths += [str(out / "lab_table.csv"), str(out / "lab_table.md")]
-            write_lab_table(lab_cells, paths[-2], paths[-1])
             lab_md = ["## Experiment: test line (Fig. 10)", "", *lab_markdown(lab_cells)]
     write_summary(args.summary, cells, claims, json.loads(args.context), extra=lab_md)
     for c in claims:
