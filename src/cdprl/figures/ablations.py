@@ -91,5 +91,5 @@ def plot(data_path: Path) -> Figure:
         ax.set_title("experiment test line" if kind == "test_line" else f"{kind} validation trajectories")
         ax.set_ylabel(f"{rows[0]['metric'].removesuffix('_mm')} error [mm]")
     axes[0].legend(loc="upper left")
-    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.18, top=0.9, wspace=0.25)
+    fig.subplots_adjust(left=0.08 if len(kinds) > 1 else 0.11, right=0.98, bottom=0.18, top=0.9, wspace=0.25)
     return fig
