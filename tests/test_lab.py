@@ -120,25 +120,17 @@ def test_experiment_dataset_is_consistent(lab_cfg, recorded) -> None:
 
 def test_matched_vicon_is_the_plant_pose(lab_cfg, tmp_path) -> None:
     """The Vicon position the dataset uses, at the matched time, equals the plant's pose to Vicon noise."""
-    from cdprl.hardware.match import match_timelines
-    from cdprl.hardware.nexus import read_nexus_trajectories
-    from cdprl.hardware.replay import read_plc_scope
-    from cdprl.lab.build import episode_from_logs, match_config
+    from cdprl.lab.build import episode_from_logs, match_config, read_matched
     from cdprl.lab.record import LabContext, write_recording
 
     ctx = LabContext.from_config(lab_cfg)
-    plc, link = ctx.open_plc()
-    try:
-        zero = np.zeros(3)
+    zero = np.zeros(3)
+    with ctx.connect() as (plc, link):
         rec = ctx.run(
             plc, link, "test_line", "open_loop", lambda o: lambda obs: zero, np.random.SeedSequence(5)
         )
-    finally:
-        link.close()
-        plc.stop()
     d = write_recording(tmp_path, "ep", rec, 0)
-    plc_log, mocap = read_plc_scope(d / "plc_scope.csv"), read_nexus_trajectories(d / MOCAP_FILE)
-    res = match_timelines(plc_log.t_s, plc_log.ref_pos_m, mocap.t_s, mocap.position_m, match_config(lab_cfg))
+    plc_log, mocap, res = read_matched(d, match_config(lab_cfg))
     assert res.ok, res.reason
     ep = episode_from_logs(plc_log, mocap, read_loop_log(d / LOOP_FILE), res, DT, 3e-4, 10.0)
     true = np.stack([np.interp(ep.t, rec.plc.t_s, rec.true_pose[:, i]) for i in range(3)], axis=1)
@@ -170,7 +162,14 @@ def test_broken_recordings_fail_with_one_line(lab_cfg, recorded, tmp_path) -> No
     shutil.copytree(root, bad)
     (a, _, _), _ = episode_dirs(bad)
     log = bad / a / LOOP_FILE
-    log.write_text(log.read_text().replace("t_c_ms", "tc", 1))
+    text = log.read_text()
+    lines = text.splitlines()  # line 1: comment, 2: header, 3: first cycle
+    cells = lines[2].split(",")
+    cells[lines[1].split(",").index("t_o")] = "x"
+    log.write_text("\n".join([*lines[:2], ",".join(cells), *lines[3:]]) + "\n")
+    with pytest.raises(CdprlError, match=r"policy_loop.csv: line 3: column t_o: not a number"):
+        build_dataset(lab_cfg, [bad], tmp_path / "ds.h5", tmp_path / "r.csv")
+    log.write_text(text.replace("t_c_ms", "tc", 1))
     with pytest.raises(CdprlError, match=r"policy_loop.csv: policy-loop log lacks column\(s\) \['t_c_ms'\]"):
         build_dataset(lab_cfg, [bad], tmp_path / "ds.h5", tmp_path / "r.csv")
     (bad / "episodes.csv").unlink()

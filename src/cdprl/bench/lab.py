@@ -72,14 +72,10 @@ def _lab_episode() -> dict[str, float]:
     ctx = LabContext.from_config(load_config(str(_ci_config())))
     traj = ctx.trajectory("test_line")
     zero = np.zeros(3)
-    plc, link = ctx.open_plc()
-    try:
+    with ctx.connect() as (plc, link):
         t0 = time.perf_counter()
         ctx.run(plc, link, "test_line", "open_loop", lambda o: lambda obs: zero, np.random.SeedSequence(0))
         lab_s = time.perf_counter() - t0
-    finally:
-        link.close()
-        plc.stop()
     dt = ctx.timing.dt_plc
     t0 = time.perf_counter()
     st = ExudynStepper(ctx.robot, ctx.truth, traj, "open_loop", dt, seed=0)

@@ -106,11 +106,9 @@ def _record(args: argparse.Namespace) -> int:
 
 
 def _dataset(args: argparse.Namespace) -> int:
-    from cdprl.lab.build import build_dataset, report_summary
+    from cdprl.lab.build import build_dataset
 
-    summary = build_dataset(_config(args), args.recordings, args.out, args.report)
-    print(json.dumps(summary))
-    print(report_summary(args.report))
+    print(json.dumps(build_dataset(_config(args), args.recordings, args.out, args.report)))
     return 0
 
 

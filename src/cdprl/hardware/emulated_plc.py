@@ -244,7 +244,7 @@ class EmulatedPlc:
                     else:  # executed from the next action boundary on (a newer command replaces it)
                         self._pending = self._get(s.comp)
                 if self._pending is not None and self.cycle % self.segments == 0:
-                    self._cum = self._cum + self._inc  # (already folded at the 20th segment)
+                    # at a boundary the running increment has finished (folded after its 20th segment)
                     self._inc, self._seg, self._pending = self._pending, 0, None
                 self._seg = min(self._seg + 1, self.segments)
                 comp = self._cum + self._inc * (self._seg / self.segments)

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import os
 from pathlib import Path
 from typing import Any
@@ -28,11 +27,11 @@ from typing import Any
 import numpy as np
 
 from cdprl.errors import CdprlError
-from cdprl.io import atomic_path
+from cdprl.io import write_text_atomic
 from cdprl.lab.recordings import LOOP_FILE, MOCAP_FILE, PLC_FILE, LoopLog, episode_dirs, read_loop_log
 from cdprl.rollout import Episode, reward_mm
 
-__all__ = ["REPORT_COLUMNS", "build_dataset", "episode_from_logs", "match_config"]
+__all__ = ["REPORT_COLUMNS", "build_dataset", "episode_from_logs", "match_config", "read_matched", "vicon_at"]
 
 REPORT_COLUMNS = (
     "root",
@@ -61,22 +60,42 @@ def match_config(cfg: dict[str, Any]):
     )
 
 
-def episode_from_logs(plc, mocap, loop: LoopLog, match, dt_plc: float, bound: float, c: float) -> Episode:
-    """One matched episode as an :class:`~cdprl.rollout.Episode` (see the module docstring)."""
+def read_matched(folder: str | os.PathLike, mcfg):
+    """An episode folder's Scope and Vicon logs and their §4.2 match: (PlcLog, MocapLog, MatchResult)."""
+    from cdprl.hardware.match import match_timelines
+    from cdprl.hardware.replay import read_mocap, read_plc_scope
+
+    d = Path(folder)
+    plc, mocap = read_plc_scope(d / PLC_FILE), read_mocap(d / MOCAP_FILE)
+    if plc.ref_pos_m is None:
+        raise CdprlError(f"{d / PLC_FILE}: no GVL_CDPR.aRefPos channels (needed for the match)")
+    return plc, mocap, match_timelines(plc.t_s, plc.ref_pos_m, mocap.t_s, mocap.position_m, mcfg)
+
+
+def vicon_at(mocap, match, t_plc_s: np.ndarray) -> np.ndarray:
+    """Vicon positions (N, 3) [m] at PLC times through the match; NaN where occluded or outside the log
+    (gaps longer than 1.5 frames are not bridged)."""
     from cdprl.hardware.match import interp_nan
 
+    return interp_nan(mocap.t_s, mocap.position_m, match.mocap_time(t_plc_s), 1.5 / mocap.rate_hz)
+
+
+def _interp(t: np.ndarray, ts: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Columns of ``x`` (N, d) sampled at ``ts`` (N,), linearly interpolated at ``t``."""
+    return np.stack([np.interp(t, ts, x[:, i]) for i in range(x.shape[1])], axis=1)
+
+
+def episode_from_logs(plc, mocap, loop: LoopLog, match, dt_plc: float, bound: float, c: float) -> Episode:
+    """One matched episode as an :class:`~cdprl.rollout.Episode` (see the module docstring)."""
     obs, act = loop.observations, loop.actions_m
     homing = np.flatnonzero(loop.cols["homing"] != 0)
     n = int(homing[0]) if homing.size else len(loop) - 1  # transitions 0..n-1 end before the homing part
     if n < 1:
         raise CdprlError(f"{loop.path}: no transition before the homing part")
     t = loop.cols["plc_cycle"][: n + 1] * dt_plc
-    p_ref = np.stack([np.interp(t, plc.t_s, plc.ref_pos_m[:, i]) for i in range(3)], axis=1)
-    comp = np.zeros((n + 1, 3))
-    if plc.comp_cum_m is not None:
-        comp = np.stack([np.interp(t, plc.t_s, plc.comp_cum_m[:, i]) for i in range(3)], axis=1)
-    gap = 1.5 / mocap.rate_hz
-    p = interp_nan(mocap.t_s, mocap.position_m, match.mocap_time(t), gap)
+    p_ref = _interp(t, plc.t_s, plc.ref_pos_m)
+    comp = np.zeros((n + 1, 3)) if plc.comp_cum_m is None else _interp(t, plc.t_s, plc.comp_cum_m)
+    p = vicon_at(mocap, match, t)
     bad = np.isnan(p).any(axis=1)
     k0 = int(np.argmin(bad)) if bad.any() else 0  # the Vicon log may start after the Scope log (at rest)
     if bad[k0:].any() or n - k0 < 1:
@@ -110,8 +129,6 @@ def build_dataset(
     """Match every episode under ``roots`` and write the experiment dataset ``out`` and the match report."""
     from cdprl.collect import episodes_to_arrays
     from cdprl.dataset import provenance_attrs, write_dataset
-    from cdprl.hardware.match import match_timelines
-    from cdprl.hardware.replay import read_mocap, read_plc_scope
     from cdprl.iql import PRESETS
 
     bound = float(cfg["mdp"]["action_bound_m"])
@@ -122,20 +139,14 @@ def build_dataset(
     found = sorted(
         (traj, rep, folder, str(root)) for root in roots for folder, traj, rep in episode_dirs(root)
     )
-    names = [(f, r) for _, _, f, r in found]
-    if len(set(n for n, _ in names)) != len(names):
+    folders = [f for _, _, f, _ in found]
+    if len(set(folders)) != len(folders):
         raise CdprlError(f"lab dataset: an episode folder name occurs twice in {list(map(str, roots))}")
     for traj, rep, folder, root in found:  # canonical order: the dataset does not depend on sharding
         d = Path(root) / folder
         row = {"root": str(root), "episode": folder, "trajectory": traj, "repeat": rep}
-        plc, mocap, loop = (
-            read_plc_scope(d / PLC_FILE),
-            read_mocap(d / MOCAP_FILE),
-            read_loop_log(d / LOOP_FILE),
-        )
-        if plc.ref_pos_m is None:
-            raise CdprlError(f"{d / PLC_FILE}: no GVL_CDPR.aRefPos channels (needed for the match)")
-        res = match_timelines(plc.t_s, plc.ref_pos_m, mocap.t_s, mocap.position_m, mcfg)
+        plc, mocap, res = read_matched(d, mcfg)
+        loop = read_loop_log(d / LOOP_FILE)
         row.update(offset_ms=res.offset_s * 1e3, cost_mm=res.cost_mm)
         if res.ok:
             try:
@@ -169,10 +180,10 @@ def build_dataset(
         **provenance_attrs(),
     }
     digest = write_dataset(out, arrays, infos, attrs)
-    n_ok = sum(r["ok"] for r in rows)
     return {
         "episodes": len(rows),
-        "matched": n_ok,
+        "matched": len(episodes),
+        "failed": [f"{r['episode']}: {r['reason']}" for r in rows if not r["ok"]],
         "transitions": int(arrays["rewards"].shape[0]),
         "content_hash": digest,
     }
@@ -184,12 +195,4 @@ def _write_report(path: str | os.PathLike, rows: list[dict[str, Any]]) -> None:
     w.writeheader()
     for r in rows:
         w.writerow({k: (f"{v:.3f}" if isinstance(v, float) else v) for k, v in r.items()})
-    with atomic_path(path) as tmp:
-        tmp.write_text(buf.getvalue(), encoding="utf-8")
-
-
-def report_summary(path: str | os.PathLike) -> str:
-    """One line: matched / total and the failures' reasons (for logs)."""
-    rows = list(csv.DictReader(Path(path).read_text(encoding="utf-8").splitlines()))
-    bad = [f"{r['episode']}: {r['reason']}" for r in rows if r["ok"] != "1"]
-    return json.dumps({"matched": len(rows) - len(bad), "total": len(rows), "failed": bad})
+    write_text_atomic(path, buf.getvalue())

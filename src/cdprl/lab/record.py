@@ -11,7 +11,8 @@ from __future__ import annotations
 import json
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from cdprl.errors import CdprlError
+from cdprl.io import write_text_atomic
 from cdprl.lab.recordings import (
     LOOP_FILE,
     MOCAP_FILE,
@@ -31,8 +33,6 @@ from cdprl.lab.session import LabObservation, LabTiming, Recording, run_episode,
 
 __all__ = ["LabContext", "record_shard", "write_recording"]
 
-KIND_EXPERIMENT = 2  # cdprl.collect.KINDS["experiment"]
-
 
 @dataclass
 class LabContext:
@@ -43,23 +43,26 @@ class LabContext:
     truth: Any
     timing: LabTiming
     bound: float
+    trajectories: dict[str, Any]  # the experiment paths and the test line, relative to the lab robot's home
 
     @classmethod
     def from_config(cls, cfg: dict[str, Any]) -> LabContext:
         from cdprl.reality import true_model
         from cdprl.robot import load_robot
+        from cdprl.trajectory import trajectory_sets
 
         robot = load_robot(cfg["lab_robot"])
         truth = true_model(robot, enabled=bool(cfg["plant"]["reality"]))
-        return cls(cfg, robot, truth, LabTiming.from_config(cfg), float(cfg["mdp"]["action_bound_m"]))
+        sets = trajectory_sets(cfg, robot, ("experiment", "test"))
+        timing, bound = LabTiming.from_config(cfg), float(cfg["mdp"]["action_bound_m"])
+        return cls(cfg, robot, truth, timing, bound, sets)
 
     def trajectory(self, name: str):
-        from cdprl.trajectory import trajectory_sets
-
-        sets = trajectory_sets(self.cfg, self.robot, ("experiment", "test"))
-        if name not in sets:
-            raise CdprlError(f"lab: no experiment or test trajectory '{name}' (have {sorted(sets)})")
-        return with_rest(sets[name], self.timing.rest_s)
+        """Trajectory ``name`` with the rest phases the logs cover."""
+        if name not in self.trajectories:
+            have = sorted(self.trajectories)
+            raise CdprlError(f"lab: no experiment or test trajectory '{name}' (have {have})")
+        return with_rest(self.trajectories[name], self.timing.rest_s)
 
     def mocap(self, rng: np.random.Generator):
         from cdprl.hardware.mocap import MocapRecorder
@@ -109,26 +112,17 @@ class LabContext:
             self.bound,
         )
 
-    def open_plc(self):
-        """A started emulated PLC (lock-stepped) and an open ADS link to it; close both with ``.stop()`` /
-        ``.close()``."""
+    @contextmanager
+    def connect(self) -> Iterator[tuple[Any, Any]]:
+        """A started emulated PLC (lock-stepped) and an open ADS link to it, both closed on exit."""
         from cdprl.hardware.ads_link import AdsPlcLink
         from cdprl.hardware.emulated_plc import EmulatedPlc
 
         latch = "boundary" if self.timing.adjustment else "immediate"
-        plc = EmulatedPlc(
-            _IdlePlant(self.timing.dt_plc, self.robot.n_cables),
-            realtime=False,
-            segments=self.timing.segments,
-            latch=latch,
-        ).start()
-        link = AdsPlcLink(plc.net_id, plc.ip, timeout_ms=1000)
-        try:
-            link.open()
-        except Exception:
-            plc.stop()
-            raise
-        return plc, link
+        idle = _IdlePlant(self.timing.dt_plc, self.robot.n_cables)
+        plc = EmulatedPlc(idle, realtime=False, segments=self.timing.segments, latch=latch)
+        with plc, AdsPlcLink(plc.net_id, plc.ip, timeout_ms=1000) as link:
+            yield plc, link
 
 
 class _IdlePlant:
@@ -162,7 +156,7 @@ def record_shard(
 ) -> dict[str, Any]:
     """Record shard ``shard`` of ``n_shards`` of the behaviour episodes into the layout root ``root``."""
     from cdprl.behaviour import ExperimentBehaviour
-    from cdprl.collect import episode_list
+    from cdprl.collect import KINDS, episode_list
 
     ctx = LabContext.from_config(cfg)
     c = cfg["collect"]["experiment"]
@@ -179,10 +173,9 @@ def record_shard(
 
     root = Path(root)
     rows, t0, wall = [], time.perf_counter(), []
-    plc, link = ctx.open_plc()
-    try:
+    with ctx.connect() as (plc, link):
         for done, (i, name, j) in enumerate(todo, 1):
-            seq = np.random.SeedSequence([int(cfg["collect"]["seed"]), KIND_EXPERIMENT, i, j])
+            seq = np.random.SeedSequence([int(cfg["collect"]["seed"]), KINDS["experiment"], i, j])
             s_beh, s_run = seq.spawn(2)
             beh.reset(np.random.default_rng(s_beh))
             rec = ctx.run(plc, link, name, "open_loop", factory, s_run)
@@ -196,9 +189,6 @@ def record_shard(
                     f"\r[lab record shard {shard}/{n_shards}] episode {done}/{len(todo)} "
                     f"{el:6.1f}s ETA {el / done * (len(todo) - done):6.1f}s"
                 )
-    finally:
-        link.close()
-        plc.stop()
     if progress:
         sys.stderr.write("\n")
     write_episode_index(root, rows)
@@ -210,5 +200,5 @@ def record_shard(
         if w.size
         else {},
     }
-    (root / "record.json").write_text(json.dumps(summary, indent=1) + "\n")
+    write_text_atomic(root / "record.json", json.dumps(summary, indent=1) + "\n")
     return summary

@@ -29,7 +29,7 @@ import numpy as np
 from cdprl.errors import CdprlError
 from cdprl.hardware.interfaces import PlcLog
 from cdprl.hardware.symbols import PlcSymbols, element
-from cdprl.io import atomic_path
+from cdprl.io import write_text_atomic
 
 __all__ = [
     "LOOP_COLUMNS",
@@ -107,45 +107,38 @@ def write_loop_log(path: str | os.PathLike, records, homing: list[bool]) -> None
                 *(_num(v) for v in r.observation),
             ]
         )
-    with atomic_path(path) as tmp:
-        tmp.write_text(buf.getvalue(), encoding="utf-8")
+    write_text_atomic(path, buf.getvalue())
 
 
 def read_loop_log(path: str | os.PathLike) -> LoopLog:
     """Read ``policy_loop.csv``; a missing column or a malformed number is one line naming the file."""
     p = Path(path)
     try:
-        lines = [ln for ln in p.read_text(encoding="utf-8").splitlines() if ln and not ln.startswith("#")]
+        text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise CdprlError(f"{p}: cannot read the policy-loop log ({exc.strerror})") from None
-    rows = list(csv.reader(lines))
-    if not rows:
+    numbered = [(n, ln) for n, ln in enumerate(text.splitlines(), 1) if ln and not ln.startswith("#")]
+    if not numbered:
         raise CdprlError(f"{p}: empty policy-loop log")
-    header, data = rows[0], rows[1:]
+    header = next(csv.reader([numbered[0][1]]))
     missing = [c for c in LOOP_COLUMNS if c not in header]
     if missing:
         raise CdprlError(f"{p}: policy-loop log lacks column(s) {missing[:3]}")
-    if not data:
+    if len(numbered) < 2:
         raise CdprlError(f"{p}: policy-loop log has no rows")
-    cols: dict[str, np.ndarray] = {}
-    for c in LOOP_COLUMNS:
-        j = header.index(c)
-        try:
-            cols[c] = np.array([float(r[j]) for r in data])
-        except (ValueError, IndexError):
-            bad = next(i for i, r in enumerate(data) if len(r) <= j or not _is_float(r[j]))
-            raise CdprlError(f"{p}: line {bad + 2}: column {c}: not a number") from None
+    idx = [header.index(c) for c in LOOP_COLUMNS]
+    values = np.empty((len(numbered) - 1, len(LOOP_COLUMNS)))
+    rows = csv.reader(ln for _, ln in numbered[1:])
+    for r, ((n, _), row) in enumerate(zip(numbered[1:], rows, strict=True)):
+        for k, (c, j) in enumerate(zip(LOOP_COLUMNS, idx, strict=True)):
+            try:
+                values[r, k] = float(row[j])
+            except (ValueError, IndexError):
+                raise CdprlError(f"{p}: line {n}: column {c}: not a number") from None
+    cols = dict(zip(LOOP_COLUMNS, values.T, strict=True))
     for c in ("k", "seq", "plc_cycle", "t_o", "held", "homing"):
         cols[c] = cols[c].astype(np.int64)
     return LoopLog(cols, p)
-
-
-def _is_float(s: str) -> bool:
-    try:
-        float(s)
-    except ValueError:
-        return False
-    return True
 
 
 def write_plc_scope(
@@ -174,8 +167,7 @@ def write_episode_index(root: str | os.PathLike, rows: list[tuple[str, str, int]
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(("episode", "trajectory", "repeat"))
     w.writerows(rows)
-    with atomic_path(Path(root) / INDEX_FILE) as tmp:
-        tmp.write_text(buf.getvalue(), encoding="utf-8")
+    write_text_atomic(Path(root) / INDEX_FILE, buf.getvalue())
 
 
 def episode_dirs(root: str | os.PathLike) -> list[tuple[str, str, int]]:

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import os
 from pathlib import Path
 from typing import Any
@@ -30,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from cdprl.errors import CdprlError
-from cdprl.io import atomic_path
+from cdprl.io import write_json_atomic, write_text_atomic
 
 __all__ = [
     "CONTROLLERS",
@@ -42,6 +41,7 @@ __all__ = [
 ]
 
 CONTROLLERS = ("open_loop", "open_loop_tension", "calibrated", "drl")
+TESTLINE_STREAM = 3  # SeedSequence tag of test-line runs, apart from the datasets' cdprl.collect.KINDS (0-2)
 END_WINDOW_S = 0.5  # end-point error: mean over the last 0.5 s of the hold (Vicon noise 0.1 mm)
 AXES = ("x", "y", "z")
 
@@ -125,36 +125,26 @@ def evaluate_testline(
     dataset: str | None = None,
 ) -> dict[str, Any]:
     """Run the test line under ``controller``; write recordings, ``series.csv`` and ``metrics.json``."""
-    from cdprl.hardware.match import interp_nan, match_timelines
-    from cdprl.hardware.nexus import read_nexus_trajectories
-    from cdprl.hardware.replay import read_plc_scope
-    from cdprl.lab.build import match_config
+    from cdprl.lab.build import match_config, read_matched, vicon_at
     from cdprl.lab.record import LabContext, write_recording
-    from cdprl.lab.recordings import MOCAP_FILE, PLC_FILE, write_episode_index
+    from cdprl.lab.recordings import write_episode_index
 
     if controller not in CONTROLLERS:
         raise CdprlError(f"lab evaluate: unknown controller '{controller}' (choose from {list(CONTROLLERS)})")
     ctx = LabContext.from_config(cfg)
     base = "open_loop_tension" if controller == "open_loop_tension" else "open_loop"
     factory = _policy_factory(controller, policy_dir, dataset, ctx.bound)
-    seq = np.random.SeedSequence([int(cfg["collect"]["seed"]), 3, int(seed)])
-    plc, link = ctx.open_plc()
-    try:
+    seq = np.random.SeedSequence([int(cfg["collect"]["seed"]), TESTLINE_STREAM, int(seed)])
+    with ctx.connect() as (plc, link):
         rec = ctx.run(plc, link, "test_line", base, factory, seq)
-    finally:
-        link.close()
-        plc.stop()
     out = Path(out_dir)
     write_recording(out, "test_line", rec, episode=900_000 + int(seed))
     write_episode_index(out, [("test_line", "test_line", int(seed))])
-    # score from the files, as a lab would
-    plc_log = read_plc_scope(out / "test_line" / PLC_FILE)
-    mocap = read_nexus_trajectories(out / "test_line" / MOCAP_FILE)
-    res = match_timelines(plc_log.t_s, plc_log.ref_pos_m, mocap.t_s, mocap.position_m, match_config(cfg))
+    plc_log, mocap, res = read_matched(out / "test_line", match_config(cfg))  # scored as a lab would
     if not res.ok:
         raise CdprlError(f"{out / 'test_line'}: timeline match failed: {res.reason}")
     t = plc_log.t_s
-    vicon = interp_nan(mocap.t_s, mocap.position_m, res.mocap_time(t), 1.5 / mocap.rate_hz)
+    vicon = vicon_at(mocap, res, t)
     tl = cfg["trajectories"]["experiment"]["test_line"]
     rest = ctx.timing.rest_s
     move = (rest, rest + float(tl["duration_s"]) + float(tl["hold_s"]))
@@ -185,17 +175,13 @@ def evaluate_testline(
     }
     metrics.update(testline_metrics(t, vicon - ref, move))
     metrics.update(testline_metrics(t, true - ref, move, prefix="true_"))
-    for name in ("fk", "fk_elastic", "drl"):  # position estimates vs the Vicon measurement (Fig. 11)
-        e = series[name] - vicon
-        on = (t >= move[0]) & (t <= move[1])
-        for i, a in enumerate(AXES):
-            metrics[f"est_{name}_rms_{a}_mm"] = float(np.sqrt(np.mean(e[on, i] ** 2)) * 1e3)
-    for i, a in enumerate(AXES):
-        e = ref - vicon
-        on = (t >= move[0]) & (t <= move[1])
-        metrics[f"est_command_rms_{a}_mm"] = float(np.sqrt(np.mean(e[on, i] ** 2)) * 1e3)
-    with atomic_path(out / "metrics.json") as tmp:
-        tmp.write_text(json.dumps(metrics, indent=1) + "\n")
+    on = (t >= move[0]) & (t <= move[1])
+    for name, key in (("fk", "fk"), ("fk_elastic", "fk_elastic"), ("drl", "drl"), ("command", "ref")):
+        rms = (
+            np.sqrt(np.mean((series[key][on] - vicon[on]) ** 2, axis=0)) * 1e3
+        )  # estimate vs Vicon (Fig. 11)
+        metrics.update({f"est_{name}_rms_{a}_mm": float(rms[i]) for i, a in enumerate(AXES)})
+    write_json_atomic(out / "metrics.json", metrics)
     return metrics
 
 
@@ -213,5 +199,4 @@ def _write_series(path: Path, series: dict[str, np.ndarray]) -> None:
     w.writerow(names)
     for row in data:
         w.writerow([repr(float(v)) for v in row])
-    with atomic_path(path) as tmp:
-        tmp.write_text(buf.getvalue(), encoding="utf-8")
+    write_text_atomic(path, buf.getvalue())
