@@ -10,12 +10,13 @@ import pytest
 from scipy.optimize import fsolve
 
 from cdprl.config import load_config
-from cdprl.control import Controller
+from cdprl.control import Controller, OpenLoopPath
 from cdprl.kinematics import inverse_kinematics, rotation_matrix
 from cdprl.plant import ElasticPlant
 from cdprl.reality import GAPS, true_model
 from cdprl.robot import load_robot
 from cdprl.rollout import EpisodeTerminated, Guards, Timing, check_guards, rollout
+from cdprl.statics import static_equilibrium
 from cdprl.trajectory import trajectory_sets
 
 
@@ -59,6 +60,66 @@ def test_static_equilibrium_matches_independent_solve(robot):
     np.testing.assert_allclose(st.true_tensions, f, rtol=0.01)
     # and the platform is not where the nominal model puts it: the reality gap is real
     assert np.linalg.norm(st.pose[:3] - target[:3]) > 1e-3
+
+
+def test_pulley_excess_as_drive_shift_settles_to_the_pulley_statics(robot):
+    """Pulleys on: the rope sees u - E(t) (module doc); held still, the plant settles where the statics of
+    cables over swivelling pulleys (statics.cable_paths geometry) put it, for L0 = L0_home - e(start) + u
+    shifted by the excess the pose gained (an independent path: static solve of the pulley model).  The
+    tolerance covers the one modelling difference: the rope pulls along the straight span, the statics
+    along the free cable from the pulley's exit point (~1 degree apart)."""
+    tm = true_model(robot, switch_off=("sensor_noise",))
+    assert tm.pulley_radius > 0.0
+    target = robot.home + np.array([0.5, 0.6, 0.4, 0.0, 0.0, 0.0])
+    start = inverse_kinematics(robot, robot.home)
+    cmd = inverse_kinematics(robot, target)
+    plant = ElasticPlant(robot, tm, 0.002, start, np.random.default_rng(0))
+    st = plant.advance(cmd, 1.0)  # a 1 s ramp (the platform moves ~0.9 m), then hold 3 s
+    for _ in range(150):
+        st = plant.advance(cmd, 0.02)
+    unstretched = plant.l0_home + st.winch  # true paid-out length on the home calibration
+    q, f = static_equilibrium(
+        tm.base_anchors,
+        tm.platform_anchors,
+        unstretched,
+        tm.stiffness,
+        tm.mass,
+        tm.com,
+        robot.gravity,
+        st.pose,
+        tm.pulley_radius,
+        tm.pulley_axes,
+    )
+    assert np.max(np.abs(st.pose[:3] - q[:3])) < 1e-4  # 0.1 mm (measured 0.05)
+    np.testing.assert_allclose(st.true_tensions, f, rtol=0.02)  # (measured 0.9 %)
+    # the shift is not negligible: the excess changed by millimetres on this move
+    pos, R = plant._frame()
+    assert np.max(np.abs(np.array(plant._pulley_excess(pos, R)) - plant._e0)) > 1e-3
+
+
+def test_velocity_is_the_pose_derivative(robot):
+    tm = true_model(robot, enabled=False)
+    start = inverse_kinematics(robot, robot.home)
+    cmd = inverse_kinematics(robot, robot.home + np.array([0.1, -0.05, 0.05, 0, 0, 0]))
+    plant = ElasticPlant(robot, tm, 0.001, start, np.random.default_rng(0))
+    rate = (cmd - start) / 0.6  # mid-ramp the platform moves steadily (servo transient ~12 ms)
+    plant.advance(start + 0.3 * rate, 0.3)
+    p0, v = plant.state().pose[:3], plant.velocity()
+    p1 = plant.advance(start + 0.301 * rate, 0.001).pose[:3]
+    assert np.linalg.norm(v) > 0.05  # moving
+    np.testing.assert_allclose((p1 - p0) / 0.001, v, atol=0.02 * np.linalg.norm(v))
+
+
+def test_open_loop_path_is_inverse_kinematics_of_the_shifted_pose(robot):
+    rng = np.random.default_rng(3)
+    poses = robot.home + np.concatenate([rng.uniform(-0.4, 0.4, (20, 3)), rng.uniform(-0.1, 0.1, (20, 3))], 1)
+    path = OpenLoopPath(robot, poses)
+    for j in (0, 7, 19):
+        comp = rng.uniform(-3e-4, 3e-4, 3)
+        shifted = poses[j].copy()
+        shifted[:3] += comp
+        np.testing.assert_allclose(path.commands(j, comp), inverse_kinematics(robot, shifted), atol=1e-14)
+        np.testing.assert_array_equal(path.commands(j, np.zeros(3)), inverse_kinematics(robot, poses[j]))
 
 
 def test_cables_are_tension_only_and_slack_guard(robot):

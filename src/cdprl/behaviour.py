@@ -11,20 +11,24 @@ quantities only (the behaviour policies are open loop in the state):
 
 "Truncated distribution" [32]: a normal centred on the interval with sigma = ``sigma_frac`` x half-width,
 truncated to the interval (or uniform), sampled by inverse CDF from the episode's generator:
-x = mid + sigma ndtri(Phi(a) + u (Phi(b) - Phi(a))) (scipy.special; scipy.stats costs ~1.5 s of import in
-every collection process).
+x = mid + sigma Phi^-1(Phi(a) + u (Phi(b) - Phi(a))), with Phi from ``math.erfc`` and Phi^-1 from
+``statistics.NormalDist`` (Wichura's AS241, ~1e-16 relative): the standard library, because scipy.special
+costs ~0.3 s of import in every collection process (scipy.stats ~1.5 s).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
-from scipy.special import ndtr, ndtri
 
 from cdprl.errors import CdprlError
 
 __all__ = ["ExperimentBehaviour", "SimBehaviour", "sample_truncated"]
+
+_STANDARD_NORMAL = NormalDist()
 
 
 def sample_truncated(
@@ -41,8 +45,10 @@ def sample_truncated(
     mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
     sigma = sigma_frac * half
     a, b = (lo - mid) / sigma, (hi - mid) / sigma  # symmetric, |a| = 1 / sigma_frac: no tail cancellation
-    pa, pb = ndtr(a), ndtr(b)
-    return np.clip(mid + sigma * ndtri(pa + u * (pb - pa)), lo, hi)
+    pa, pb = (0.5 * math.erfc(-x / math.sqrt(2.0)) for x in (a, b))
+    inv = _STANDARD_NORMAL.inv_cdf
+    z = np.array([inv(p) for p in (pa + u * (pb - pa)).ravel().tolist()]).reshape(np.shape(u))
+    return np.clip(mid + sigma * z, lo, hi)
 
 
 @dataclass

@@ -15,11 +15,11 @@ from __future__ import annotations
 import numpy as np
 
 from cdprl.errors import CdprlError
-from cdprl.kinematics import inverse_kinematics
+from cdprl.kinematics import cable_vectors, inverse_kinematics
 from cdprl.robot import Robot
 from cdprl.tension import closed_form, dynamic_wrench
 
-__all__ = ["CONTROLLERS", "Controller"]
+__all__ = ["CONTROLLERS", "Controller", "OpenLoopPath"]
 
 CONTROLLERS = ("open_loop", "open_loop_tension")
 
@@ -58,3 +58,23 @@ class Controller:
         vel = np.zeros_like(poses) if vel is None else np.atleast_2d(vel)
         acc = np.zeros_like(poses) if acc is None else np.atleast_2d(acc)
         return self.l_home + (self._unstretched(poses, vel, acc) - self.unstretched_home)
+
+
+class OpenLoopPath:
+    """Open-loop commands (eq. 1) along sampled reference poses (N, 6), each shifted by a position
+    compensation (eq. 16-17: p_a = p_r + act): l_i = |a_i - (P + act) - R b_i| = |v_i - act|.
+
+    The cable vectors v of the reference are computed once (batched), so a command costs one small norm:
+    the rollout asks for one per plant chunk.
+    """
+
+    def __init__(self, robot: Robot, poses: np.ndarray) -> None:
+        self.vectors, _ = cable_vectors(robot, np.asarray(poses, float))  # (N, m, 3) m
+        self.lengths = np.sqrt(np.sum(self.vectors**2, axis=-1))  # (N, m) m
+
+    def commands(self, j: int, comp: np.ndarray) -> np.ndarray:
+        """Encoder-length commands (m,) [m] at reference sample ``j`` with compensation ``comp`` (3,) [m]."""
+        if not comp.any():
+            return self.lengths[j]
+        d = self.vectors[j] - comp
+        return np.sqrt(np.sum(d * d, axis=1))

@@ -19,10 +19,17 @@ Model (SI units):
   (c' left out with ``servo_lag``).  The command c_i(t) = c_i0 + v_i (t - t0) is an exact ramp per
   control chunk (the PLC interpolating between cycles).  All winches share one Exudyn node with a clock
   coordinate tau (= t: unit velocity, no force on it), and one ``ObjectGenericODE2`` carries every drive:
-  the ramp's v_i tau terms are its stiffness / damping columns of tau, c_i0 - v_i t0 and the hold its
-  force vector, so a chunk boundary sets 2-3 parameters and no Python runs inside a chunk.
-* pulleys (reality gap): the pose-dependent extra path length over each swivelling pulley is applied to
-  L_ref at every chunk.
+  the ramp's v_i tau terms are its stiffness column of tau, everything constant over a chunk (c_i0 -
+  v_i t0, the feed-forward K_vel c', the hold) its force vector, so a chunk boundary sets 2 parameters
+  and no Python runs inside a chunk.
+* pulleys (reality gap): the cable's path over its swivelling pulley is longer than the straight span by
+  the excess e_i(pose) [m], which shortens the free cable: L0 = L_ref - (e_i - e_i(start)) + u_i.  The
+  drive node's coordinate is therefore the cable's q_i = u_i - E_i(t) (what the rope connector sees, with
+  a constant L_ref), and the drive law for u = q + E becomes that of q tracking c - E (the term M_w E'' is
+  left out: E changes by micrometres per chunk).  E(t) is piecewise linear: at each chunk boundary the
+  excess of the measured pose, extrapolated linearly over the chunk from the previous boundary, is the
+  value E reaches at the chunk's end (second-order error in the platform's motion over one chunk), so
+  the pulley costs no parameter updates; the encoders read u = q + E.
 * solver: generalized-alpha (spectral radius 0.8), modified Newton (relative / absolute tolerance 1e-5 /
   1e-4), dense LU; one ``SolveSteps`` call per episode (:meth:`ElasticPlant.run`) or per chunk
   (:meth:`ElasticPlant.advance`).
@@ -67,7 +74,6 @@ class PlantState:
 
     t: float  # s
     pose: np.ndarray  # (6,) true platform pose [m, rad]
-    velocity: np.ndarray  # (3,) true platform velocity [m/s]
     encoders: np.ndarray  # (m,) encoder cable lengths [m] (nominal drum radius, quantised)
     tensions: np.ndarray  # (m,) measured tensions [N] (noise, bias)
     true_tensions: np.ndarray  # (m,) N
@@ -262,14 +268,21 @@ class ElasticPlant:
         self._force = np.zeros(n_dof)
         self._K = np.zeros((n_dof, n_dof))
         self._K[np.arange(m), np.arange(m)] = self._k_drive
-        self._D = np.zeros((n_dof, n_dof))
-        self._D[np.arange(m), np.arange(m)] = self.k_vel  # velocity loop; its feed-forward column in _D[:, m]
+        damping = np.zeros((n_dof, n_dof))
+        damping[np.arange(m), np.arange(m)] = self.k_vel  # velocity loop; its feed-forward is in _force
+        # pulley excess since the start, E(t) = E_start + slope (t - t_start) (module doc), and the excess of
+        # the pose measured at the previous chunk boundary (for the extrapolation)
+        self._e0 = np.zeros(m)
+        if tm.pulley_radius > 0.0:
+            self._e0 = np.array(self._pulley_excess(pose0[:3], rotation_matrix(pose0[3:6])))
+        self._e_start, self._e_slope, self._e_t = np.zeros(m), np.zeros(m), 0.0
+        self._e_prev = np.zeros(m)
         self.o_drive = mbs.AddObject(
             ObjectGenericODE2(
                 nodeNumbers=[self._n_drive_node],
                 massMatrix=np.diag([float(r.winch["reflected_mass"])] * m + [1.0]),
                 stiffnessMatrix=self._K,
-                dampingMatrix=self._D,
+                dampingMatrix=damping,
                 forceVector=[*(self._k_drive * u0 - f0).tolist(), 0.0],
             )
         )
@@ -325,44 +338,48 @@ class ElasticPlant:
 
     # ---------------------------------------------------------------- stepping
     def _chunk_start(self, enc_cmd_end: np.ndarray, duration: float, now: PlantState | None = None) -> None:
-        """At a chunk boundary: PI update of the drives; ramp the commands to ``enc_cmd_end``.
+        """At a chunk boundary: PI update of the drives; ramp the commands to ``enc_cmd_end``; pulley path.
 
         ``now``: the state at this instant if already read (saves re-reading the winches and the pose).
         """
         mbs = self.mbs
+        u = self._winch() if now is None else now.winch
         if self.t > 0.0:
             # PI velocity loop of the drive, integral updated once per chunk:
             # dI = K_vel / T_i * int(v_cmd - v)
             # with v_cmd = K_v (c - u) (+ dc/dt with feed-forward); holds the static load without
             # removing the position loop's following error v / K_v when feed-forward is off.
-            u = self._winch() if now is None else now.winch
             dv = self.k_pos * (self.cmd - u) * self._last_chunk - (u - self._u_prev)
             if not self.true.servo_lag:
                 dv += self.cmd - self._cmd_prev
             self.hold += self.k_vel / self.t_int * dv
-            self._u_prev = u  # one sensor read serves both uses (same state)
-        else:
-            self._u_prev = self._winch() if now is None else now.winch
+        self._u_prev = u  # one sensor read serves both uses (same state)
         self._cmd_prev = self.cmd
-        target = self.winch_from_commands(np.asarray(enc_cmd_end, float))
+        target = (np.asarray(enc_cmd_end, float) - self.enc_home) * self.true.drum_scale
         vel = (target - self.cmd) / duration
-        # drives (see _add_cables): c_i(tau) = cmd_i + vel_i (tau - t), the clock tau = t
-        m, k = self.m, self._k_drive
-        self._K[:m, m] = -k * vel
-        mbs.SetObjectParameter(self.o_drive, "stiffnessMatrix", self._K)
-        if not self.true.servo_lag:  # velocity feed-forward: the velocity loop tracks dc/dt = vel
-            self._D[:m, m] = -self.k_vel * vel
-            mbs.SetObjectParameter(self.o_drive, "dampingMatrix", self._D)
-        self._force[:m] = k * (self.cmd - vel * self.t) + self.hold
-        mbs.SetObjectParameter(self.o_drive, "forceVector", self._force)
+        e_start = self._excess_at(self.t)
         if self.true.pulley_radius > 0.0:
             # the platform frame of ``now`` (read with it), else read now (state() would draw sensor noise)
             frame = self._last_frame if now is not None and now is self._last_state else self._frame()
-            l_ref = (self.l0_home - np.array(self._pulley_excess(*frame))).tolist()
-            for i, o in enumerate(self.o_cable):
-                mbs.SetObjectParameter(o, "referenceLength", l_ref[i])
+            e = np.array(self._pulley_excess(*frame)) - self._e0
+            e_end = e if self.t == 0.0 else e + (e - self._e_prev) * (duration / self._last_chunk)
+            self._e_prev = e
+            self._e_slope = (e_end - e_start) / duration
+        self._e_start, self._e_t = e_start, self.t
+        # drives (module doc): q = u - E tracks c - E, c - E = cmd - E_start + (vel - slope) (tau - t)
+        m, k = self.m, self._k_drive
+        rate = vel - self._e_slope
+        self._K[:m, m] = -k * rate
+        mbs.SetObjectParameter(self.o_drive, "stiffnessMatrix", self._K)
+        feed = -self._e_slope if self.true.servo_lag else rate  # velocity loop: K_vel (q' - feed)
+        self._force[:m] = k * (self.cmd - e_start - rate * self.t) + self.hold + self.k_vel * feed
+        mbs.SetObjectParameter(self.o_drive, "forceVector", self._force)
         self.cmd = target
         self._last_chunk = duration
+
+    def _excess_at(self, t: float) -> np.ndarray:
+        """Pulley excess since the start E(t) (m,) [m] on the current chunk's line (module doc)."""
+        return self._e_start + self._e_slope * (t - self._e_t)
 
     def _steps(self, duration: float) -> int:
         n = int(round(duration / self.dt))
@@ -454,13 +471,21 @@ class ElasticPlant:
         return np.concatenate([pos, euler_xyz_from_matrix(R)])
 
     def _winch(self) -> np.ndarray:
-        """Paid-out lengths u [m] (winch coordinates; reference 0, so coordinates = values)."""
-        return np.asarray(self.mbs.systemData.GetODE2Coordinates())[self._i_winch]
+        """Paid-out lengths u = q + E(t) [m] (the drive coordinates q have reference 0; module doc)."""
+        q = np.asarray(self.mbs.systemData.GetODE2Coordinates())[self._i_winch]
+        return q + self._excess_at(self.t)
 
     def _tensions(self) -> np.ndarray:
         """True cable tensions [N] (axial spring force of each rope)."""
         get = self.mbs.GetObjectOutput
         return np.array([get(o, _FORCE_LOCAL) for o in self.o_cable])
+
+    def velocity(self) -> np.ndarray:
+        """True velocity (3,) [m/s] of the platform's reference point: v_com - omega x (R com)."""
+        mbs, n = self.mbs, self.n_body
+        R = np.asarray(mbs.GetNodeOutput(n, _ROTATION)).reshape(3, 3)
+        w = np.asarray(mbs.GetNodeOutput(n, _OMEGA))
+        return np.asarray(mbs.GetNodeOutput(n, _VELOCITY)) - np.cross(w, R @ self._com)
 
     _last_state: PlantState | None = None
     _last_frame: tuple[np.ndarray, np.ndarray] | None = None
@@ -468,20 +493,20 @@ class ElasticPlant:
     def state(self) -> PlantState:
         tm = self.true
         pos, R = self._last_frame = self._frame()
-        pose = np.concatenate([pos, euler_xyz_from_matrix(R)])
-        mbs, n = self.mbs, self.n_body
-        (wx, wy, wz), (cx, cy, cz) = mbs.GetNodeOutput(n, _OMEGA).tolist(), (R @ self._com).tolist()
-        vel = np.asarray(mbs.GetNodeOutput(n, _VELOCITY)) - np.array(  # reference point: v_com - w x (R com)
-            [wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx]
-        )
         u = self._winch()
         f = self._tensions()
         q = self.enc_quantum
         enc = self.enc_home + np.round(u / tm.drum_scale / q) * q
-        noise = self.rng.normal(size=self.m) * tm.tension_sigma if tm.tension_sigma > 0 else 0.0
-        meas = f * (1.0 + tm.tension_bias) + noise
+        meas = f * (1.0 + tm.tension_bias)
+        if tm.tension_sigma > 0:
+            meas = meas + self.rng.normal(size=self.m) * tm.tension_sigma
         st = self._last_state = PlantState(
-            t=self.t, pose=pose, velocity=vel, encoders=enc, tensions=meas, true_tensions=f, winch=u
+            t=self.t,
+            pose=np.concatenate([pos, euler_xyz_from_matrix(R)]),
+            encoders=enc,
+            tensions=meas,
+            true_tensions=f,
+            winch=u,
         )
         return st
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cdprl.control import Controller
+from cdprl.control import Controller, OpenLoopPath
 from cdprl.errors import CdprlError
 from cdprl.plant import ElasticPlant, PlantFailure, PlantState
 from cdprl.reality import TrueModel
@@ -156,7 +156,8 @@ def rollout(
         fixed_cmds = controller.commands(ref.pos[idx], ref.vel[idx], ref.acc[idx])
         if policy is not None:
             raise CdprlError("the compensated (DRL) controller uses the open-loop base controller")
-    start_cmd = fixed_cmds[0] if fixed_cmds is not None else controller.commands(ref.pos[0])[0]
+    path = OpenLoopPath(robot, ref.pos) if fixed_cmds is None else None
+    start_cmd = fixed_cmds[0] if fixed_cmds is not None else path.lengths[0]
     plant = plant_cls(robot, true, timing.dt_dynamics, start_cmd, rng)
 
     m = robot.n_cables
@@ -227,10 +228,7 @@ def rollout(
         j1 = jc + 1
         if fixed_cmds is not None:
             return fixed_cmds[j1]
-        comp = st["cum"] + (sub + 1) / n_sub * st["exe"]
-        pose = ref.pos[at(j1)].copy()
-        pose[:3] += comp
-        return controller.commands(pose)[0]
+        return path.commands(at(j1), st["cum"] + (sub + 1) / n_sub * st["exe"])
 
     terminated, reason = False, ""
     try:

@@ -8,7 +8,6 @@ reference the dynamic plant must settle to.
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from cdprl.errors import CdprlError
 from cdprl.kinematics import rotation_matrix
@@ -74,33 +73,64 @@ def static_equilibrium(
     """Pose (6,) and cable tensions (m,) N at which elastic, tension-only cables hold the platform.
 
     Cable force f_i = EA (l_i - L0_i) / L0_i for l_i > L0_i, else 0, along the free cable towards the exit
-    point; the platform is in equilibrium with gravity acting at the COM.  Solved with Levenberg-Marquardt
-    from ``initial_pose``; raises CdprlError if no equilibrium is found to 1e-6 N.
+    point; the platform is in equilibrium with gravity acting at the COM.  Solved by Newton's method
+    (forward-difference Jacobian, backtracking) from ``initial_pose`` to 1e-9 N, continued by
+    Levenberg-Marquardt where Newton stalls; raises CdprlError if no equilibrium is found to 1e-6 N.
     """
     axes = np.zeros_like(base_anchors) if pulley_axes is None else pulley_axes
     g_force = np.array([0.0, 0.0, -mass * gravity])
+    com = np.asarray(com, dtype=float)
 
     def wrench(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         pts, rb = _platform_points(q, platform_anchors)
         lengths, exits = cable_paths(base_anchors, pts, pulley_radius, axes)
         f = stiffness * np.maximum(lengths - unstretched, 0.0) / unstretched
         u = exits - pts
-        u /= np.linalg.norm(u, axis=-1, keepdims=True)
-        fv = f[:, None] * u
-        rc = rotation_matrix(q[3:6]) @ com
-        w = np.concatenate([fv.sum(0) + g_force, np.cross(rb, fv).sum(0) + np.cross(rc, g_force)])
-        return w, f
+        fv = (f / np.sqrt(np.sum(u * u, axis=-1)))[:, None] * u
+        moment = np.sum(_cross(rb, fv), axis=0) + _cross(rotation_matrix(q[3:6]) @ com, g_force)
+        return np.concatenate([fv.sum(0) + g_force, moment]), f
 
-    sol = least_squares(
-        lambda q: wrench(q)[0],
-        np.asarray(initial_pose, float),
-        method="lm",
-        xtol=1e-15,
-        ftol=1e-15,
-        gtol=1e-15,
-        max_nfev=2000,
-    )
-    w, f = wrench(sol.x)
+    q = np.asarray(initial_pose, float).copy()
+    w, f = wrench(q)
+    eye = np.eye(6) * _FD_STEP
+    for _ in range(_MAX_ITER):
+        if np.max(np.abs(w)) <= _TOL_N:
+            break
+        jac = np.stack([(wrench(q + e)[0] - w) / _FD_STEP for e in eye], axis=1)
+        try:
+            step = np.linalg.solve(jac, -w)
+        except np.linalg.LinAlgError:
+            break
+        for _ in range(30):  # backtracking: accept the first step that reduces the residual
+            q_new = q + step
+            w_new, f_new = wrench(q_new)
+            if np.max(np.abs(w_new)) < np.max(np.abs(w)):
+                break
+            step = 0.5 * step
+        else:
+            break
+        q, w, f = q_new, w_new, f_new
+    if np.max(np.abs(w)) > _TOL_N:  # Newton stalled (e.g. a cable at its slack kink): Levenberg-Marquardt
+        from scipy.optimize import least_squares  # imported here: ~0.3 s that the fast path does not pay
+
+        sol = least_squares(
+            lambda x: wrench(x)[0], q, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=2000
+        )
+        w_lm, f_lm = wrench(sol.x)
+        if np.max(np.abs(w_lm)) < np.max(np.abs(w)):
+            q, w, f = sol.x, w_lm, f_lm
     if np.max(np.abs(w)) > 1e-6:
         raise CdprlError(f"static equilibrium not found (residual {np.max(np.abs(w)):.3g} N)")
-    return sol.x, f
+    return q, f
+
+
+_FD_STEP = 1e-8  # m / rad: forward-difference step of the Newton Jacobian
+_TOL_N = 1e-9  # N, N m: the residual the iteration stops at
+_MAX_ITER = 50
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis (3,); np.cross costs ~10x more on small arrays."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)

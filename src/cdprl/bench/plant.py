@@ -1,9 +1,12 @@
 """``cdprl bench plant``: plant speed (real-time factor) and the test line's open-loop errors.
 
 Config: config/config.yaml (robot, reality gap on).  Episode: the test line (5 s move + 1 s hold) open loop,
-2 ms dynamics, 10 ms command chunks (= action cycle).  RTF = simulated s per wall s (higher is faster),
-best of ``REPEATS`` runs, one process, Exudyn single-threaded.  ``cpu_rtf_*``: the same with process CPU
-time (less sensitive to other processes on the machine; ``load_average_1min`` is reported alongside).
+10 ms command chunks (= action cycle), at the two integration steps the paper's simulation uses: 10 ms
+(linear datasets, the headline keys) and 2 ms (circular datasets and the PLC cycle, keys ``*_2ms``).
+RTF = simulated s per wall s (higher is faster), best of ``REPEATS`` runs, one process, Exudyn
+single-threaded, plant construction (static equilibrium, model build) included.  ``cpu_rtf_*``: the same
+with process CPU time (less sensitive to other processes on the machine; ``load_average_1min`` is
+reported alongside).
 
 * ``rtf_elastic``: :func:`cdprl.rollout.rollout` (the fast path :meth:`ElasticPlant.run`: one solver call
   per episode, Python only at chunk boundaries);
@@ -11,7 +14,8 @@ time (less sensitive to other processes on the machine; ``load_average_1min`` is
   (:meth:`ElasticPlant.advance`: one ``SolveSteps`` call per chunk, what a gymnasium agent sees);
 * ``rtf_flexible``: :class:`cdprl.ancf.FlexiblePlant`, 4 ANCF elements per cable, same episode;
 * ``rtf_bare_solver``: the elastic model with constant commands, one ``SolveSteps`` call, no Python in the
-  loop (the ceiling for this model and these solver settings);
+  loop (the ceiling for this model and these solver settings); ``rtf_bare_solver_ramp``: the same with all
+  commands ramping over the episode (a moving platform needs more Newton iterations per step);
 * ``*_end_error_mm``: |p - p_ref| at the test line's end (after the hold), open loop / tension form;
 * ``gap_table``: open-loop end error with each reality gap switched off alone (``none``: all gaps on,
   ``all``: the nominal plant).
@@ -38,7 +42,7 @@ from cdprl.sim import CdprEnv
 from cdprl.trajectory import trajectory_sets
 
 CONFIG = "config/config.yaml"
-TIMING = Timing(0.002, 0.01, 0.01)
+TIMINGS = {"": Timing(0.01, 0.01, 0.01), "_2ms": Timing(0.002, 0.01, 0.01)}
 REPEATS = 3
 
 
@@ -61,21 +65,18 @@ def _end_error_mm(ep: Any) -> float:
     return float(1e3 * np.linalg.norm(ep.p[-1] - ep.p_ref[-1]))
 
 
-def run() -> dict[str, Any]:
-    cfg = load_config(CONFIG)
-    robot = load_robot(cfg["robot"])
-    truth = plant_truth(cfg, robot)
-    traj = trajectory_sets(cfg, robot)["test_line"]
+def _speeds(cfg: dict, robot: Any, truth: Any, traj: Any, timing: Timing, sfx: str) -> tuple[dict, Any]:
+    """RTF figures at one timing (keys with suffix ``sfx``) and the open-loop episode."""
     sim_s = traj.duration
     ol = Controller(robot, "open_loop")
 
-    def episode(true: Any = truth, ctrl: Controller = ol, **kw: Any) -> Any:
-        return rollout(robot, true, traj, ctrl, None, TIMING, np.random.default_rng(0), **kw)
+    def episode(**kw: Any) -> Any:
+        return rollout(robot, truth, traj, ol, None, timing, np.random.default_rng(0), **kw)
 
-    w_el, ep_el = _best(episode, key="elastic")
+    w_el, ep_el = _best(episode, key="elastic" + sfx)
 
     def chunked() -> np.ndarray:
-        env = CdprEnv(cfg, "linear", timing=TIMING)
+        env = CdprEnv(cfg, "linear", timing=timing)
         env.reset(seed=0, options={"trajectory": "test_line"})
         done, info = False, {}
         while not done:
@@ -83,44 +84,70 @@ def run() -> dict[str, Any]:
             done = term or trunc
         return info["p"]
 
-    w_ch, p_ch = _best(chunked, key="elastic_chunked")
-    w_fl, ep_fl = _best(lambda: episode(plant_cls=partial(FlexiblePlant, n_elements=4)), 1, "flexible")
+    w_ch, p_ch = _best(chunked, key="elastic_chunked" + sfx)
+    flexible = partial(FlexiblePlant, n_elements=4)
+    w_fl, ep_fl = _best(lambda: episode(plant_cls=flexible), 1, "flexible" + sfx)
+    n_bare = int(round(sim_s / timing.dt_dynamics))
 
-    n_bare = int(round(sim_s / TIMING.dt_dynamics))
-
-    def bare() -> None:
+    def bare(ramp: float) -> tuple[float, float]:
         start = ol.commands(traj.start_pose)[0]
-        p = ElasticPlant(robot, truth, TIMING.dt_dynamics, start, np.random.default_rng(0))
-        p._chunk_start(start, sim_s)
+        p = ElasticPlant(robot, truth, timing.dt_dynamics, start, np.random.default_rng(0))
+        p._chunk_start(start + ramp, sim_s)
         t0, c0 = time.perf_counter(), time.process_time()
         p._solve(sim_s, n_bare)
         return time.perf_counter() - t0, time.process_time() - c0
 
-    bares = [bare() for _ in range(REPEATS)]
-    w_bare = min(b[0] for b in bares)
-    CPU["bare_solver"] = min(b[1] for b in bares)
+    out = {}
+    for name, ramp in (("bare_solver", 0.0), ("bare_solver_ramp", 0.01)):
+        runs = [bare(ramp) for _ in range(REPEATS)]
+        out[f"rtf_{name}{sfx}"] = sim_s / min(r[0] for r in runs)
+        CPU[name + sfx] = min(r[1] for r in runs)
+    out.update(
+        {
+            f"rtf_elastic{sfx}": sim_s / w_el,
+            f"rtf_elastic_chunked{sfx}": sim_s / w_ch,
+            f"rtf_flexible{sfx}": sim_s / w_fl,
+            f"us_per_step_elastic{sfx}": 1e6 * w_el / n_bare,
+            f"us_per_step_flexible{sfx}": 1e6 * w_fl / n_bare,
+            f"chunked_vs_run_end_diff_mm{sfx}": float(1e3 * np.linalg.norm(p_ch - ep_el.p[-1])),
+            f"flexible_vs_elastic_end_diff_mm{sfx}": float(1e3 * np.linalg.norm(ep_fl.p[-1] - ep_el.p[-1])),
+        }
+    )
+    return out, ep_el
+
+
+def run() -> dict[str, Any]:
+    cfg = load_config(CONFIG)
+    robot = load_robot(cfg["robot"])
+    truth = plant_truth(cfg, robot)
+    traj = trajectory_sets(cfg, robot)["test_line"]
+    res: dict[str, Any] = {"config": CONFIG}
+    for sfx, timing in TIMINGS.items():
+        res[f"episode{sfx}"] = (
+            f"test_line {traj.duration:g} s, dt {timing.dt_dynamics} s, chunk {timing.chunk} s, open loop"
+        )
+        figures, ep = _speeds(cfg, robot, truth, traj, timing, sfx)
+        res.update(figures)
+        if not sfx:
+            ep_el = ep
+    timing = TIMINGS[""]
+
+    def episode(true: Any = truth, ctrl: Controller | None = None) -> Any:
+        ctrl = ctrl or Controller(robot, "open_loop")
+        return rollout(robot, true, traj, ctrl, None, timing, np.random.default_rng(0))
 
     gap_table = {"none": _end_error_mm(ep_el)}
     for gap in GAPS:
         gap_table[gap] = _end_error_mm(episode(true_model(robot, switch_off=(gap,))))
     gap_table["all"] = _end_error_mm(episode(true_model(robot, enabled=False)))
     ep_tf = episode(ctrl=Controller(robot, "open_loop_tension"))
-    n_steps = n_bare
-    return {
-        "config": CONFIG,
-        "episode": f"test_line {sim_s:g} s, dt {TIMING.dt_dynamics} s, chunk {TIMING.chunk} s, open loop",
-        "rtf_elastic": sim_s / w_el,
-        "rtf_elastic_chunked": sim_s / w_ch,
-        "rtf_flexible": sim_s / w_fl,
-        "rtf_bare_solver": sim_s / w_bare,
-        **{f"cpu_rtf_{k}": sim_s / v for k, v in CPU.items()},
-        "load_average_1min": os.getloadavg()[0],
-        "us_per_step_elastic": 1e6 * w_el / n_steps,
-        "us_per_step_bare_solver": 1e6 * w_bare / n_steps,
-        "us_per_step_flexible": 1e6 * w_fl / n_steps,
-        "chunked_vs_run_end_diff_mm": float(1e3 * np.linalg.norm(p_ch - ep_el.p[-1])),
-        "flexible_vs_elastic_end_diff_mm": float(1e3 * np.linalg.norm(ep_fl.p[-1] - ep_el.p[-1])),
-        "openloop_test_line_end_error_mm": _end_error_mm(ep_el),
-        "tensionform_test_line_end_error_mm": _end_error_mm(ep_tf),
-        "gap_table": gap_table,
-    }
+    res.update(
+        {
+            **{f"cpu_rtf_{k}": traj.duration / v for k, v in CPU.items()},
+            "load_average_1min": os.getloadavg()[0],
+            "openloop_test_line_end_error_mm": _end_error_mm(ep_el),
+            "tensionform_test_line_end_error_mm": _end_error_mm(ep_tf),
+            "gap_table": gap_table,
+        }
+    )
+    return res
