@@ -400,19 +400,34 @@ class ElasticPlant:
     def advance(self, enc_cmd_end: np.ndarray, duration: float) -> PlantState:
         """Ramp the drive commands linearly to ``enc_cmd_end`` (encoder lengths, m) over ``duration`` s.
 
-        One solver call per chunk (flexible, for step-by-step use such as the gymnasium env).
+        One solver call per chunk (flexible, for step-by-step use such as the gymnasium env and the
+        emulated PLC).  Exudyn's ``SolveSteps`` requests a new Newton Jacobian at every call (~160 us, 10x
+        a step of this model); the pre-step hook withdraws that request, so the modified Newton method
+        keeps its factorised Jacobian across calls exactly as within one :meth:`run` call, and updates it
+        itself when the contraction is poor.
         """
         n = self._steps(duration)
         self._chunk_start(enc_cmd_end, duration)
-        if self._per_step is not None:
-            self.mbs.SetPreStepUserFunction(lambda mbs, t: self._per_step(t))
-        try:
-            self._solve(self.t + duration, n)
-        finally:
-            if self._per_step is not None:
-                self.mbs.SetPreStepUserFunction(0)
+        if not self._advance_hook:
+            self.mbs.SetPreStepUserFunction(self._advance_pre_step)
+            self._advance_hook = True
+        self._keep_jacobian = self._has_jacobian
+        self._solve(self.t + duration, n)
+        self._has_jacobian = True
         self.t = round(self.t + duration, 12)
         return self.state()
+
+    _advance_hook = False  # the advance() pre-step hook is installed
+    _has_jacobian = False  # a factorised Newton Jacobian exists (after the first solver call)
+    _keep_jacobian = False  # withdraw SolveSteps' Jacobian request at the next step
+
+    def _advance_pre_step(self, mbs, t: float) -> bool:
+        if self._keep_jacobian:
+            self.solver.conv.jacobianUpdateRequested = False
+            self._keep_jacobian = False
+        if self._per_step is not None:
+            self._per_step(t)
+        return True
 
     def run(
         self, n_chunks: int, chunk: float, on_chunk: Callable[[int, PlantState], np.ndarray]
@@ -450,10 +465,12 @@ class ElasticPlant:
                 return ok
 
         self.mbs.SetPreStepUserFunction(pre_step)
+        self._advance_hook = False
         try:
             self._solve(t0 + n_chunks * chunk, n_chunks * spc)
         finally:
             self.mbs.SetPreStepUserFunction(0)
+        self._has_jacobian = True
         if self._error is not None:
             raise self._error
         self.t = round(t0 + n_chunks * chunk, 12)

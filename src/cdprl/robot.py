@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from cdprl.config import SAFE_LOADER
 from cdprl.errors import CdprlError
 
 __all__ = ["Robot", "RobotConfigError", "load_robot", "robot_search_dirs"]
@@ -97,7 +98,7 @@ def load_robot(name_or_path: str | os.PathLike | dict[str, Any]) -> Robot:
         return _from_dict(copy.deepcopy(name_or_path), "<dict>")
     path = _resolve(name_or_path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.load(path.read_text(), Loader=SAFE_LOADER)
     except yaml.YAMLError as exc:
         raise RobotConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
     if not isinstance(data, dict):
