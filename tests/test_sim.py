@@ -57,8 +57,10 @@ def test_zero_action_is_the_open_loop_rollout(cfg):
     )
     assert len(ps) == STEPS + 1 and ep.p.shape == (STEPS + 1, 3)
     np.testing.assert_array_equal(np.array(prefs), ep.p_ref)
-    # advance() per chunk vs run()'s single solver call: same model, differences at Newton tolerance only
-    np.testing.assert_allclose(np.array(ps), ep.p, rtol=0, atol=1e-8)  # measured 4e-10 m
+    # advance() per chunk vs run()'s single solver call: advance() keeps the Newton Jacobian across calls,
+    # so both take the same Newton iterates; what is left is float rounding of the commands (measured
+    # 2e-15 m; 4e-10 m when every call recomputed the Jacobian)
+    np.testing.assert_allclose(np.array(ps), ep.p, rtol=0, atol=1e-12)
     np.testing.assert_allclose(rewards, ep.rewards, rtol=0, atol=1e-3)  # mm units
     np.testing.assert_allclose(obs[:16], ep.observations[-1, :16], rtol=0, atol=1e-6)
 

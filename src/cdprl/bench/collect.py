@@ -32,7 +32,8 @@ from cdprl.config import load_config, subset
 TRAJECTORIES = 2  # training lines in the benchmark's linear set
 SHARD_EPISODES = 50  # episodes per trajectory = per shard of the 2-process run (paper: 50 per line)
 EPISODES = TRAJECTORIES * SHARD_EPISODES  # linear episodes collected by the one-core process
-ROUNDS = 3  # 1-core and 2-core runs interleaved ROUNDS times; the best of each is reported
+ROUNDS = 5  # 1-core and 2-core runs interleaved ROUNDS times; the best of each is reported (as timeit:
+# the minimum is the figure least disturbed by the VM's other tenants)
 CIRCULAR_EPISODES = 2
 _SECTIONS = ("robot", "plant", "mdp", "collect", "trajectories")
 
