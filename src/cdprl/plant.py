@@ -355,7 +355,7 @@ class ElasticPlant:
             self.hold += self.k_vel / self.t_int * dv
         self._u_prev = u  # one sensor read serves both uses (same state)
         self._cmd_prev = self.cmd
-        target = (np.asarray(enc_cmd_end, float) - self.enc_home) * self.true.drum_scale
+        target = self.winch_from_commands(np.asarray(enc_cmd_end, float))
         vel = (target - self.cmd) / duration
         e_start = self._excess_at(self.t)
         if self.true.pulley_radius > 0.0:

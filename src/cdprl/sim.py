@@ -27,7 +27,7 @@ import gymnasium as gym
 import numpy as np
 
 from cdprl.collect import plant_class, plant_truth, sim_timing
-from cdprl.control import Controller
+from cdprl.control import OpenLoopPath
 from cdprl.errors import CdprlError
 from cdprl.plant import ElasticPlant, PlantFailure, PlantState
 from cdprl.robot import load_robot
@@ -84,7 +84,6 @@ class CdprEnv(gym.Env):
         self.plant_cls = plant_cls if plant_cls is not None else plant_class(cfg)
         self.bound = float(cfg["mdp"]["action_bound_m"])  # m per axis
         self.c = float(cfg["mdp"]["reward_action_weight"])
-        self.controller = Controller(self.robot, "open_loop")
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
         self.plant: ElasticPlant | None = None
@@ -127,9 +126,10 @@ class CdprEnv(gym.Env):
             raise CdprlError(f"CdprEnv.reset: unknown trajectory '{name}'; known: {sorted(self.sets)}")
         self.traj = self.sets[name]
         self.ref = sample(self.traj, self.timing.chunk)
+        self.path = OpenLoopPath(self.robot, self.ref.pos)
         self.steps = episode_steps(self.timing, self.traj)
         plant_rng = np.random.default_rng(int(self.np_random.integers(2**63)))  # sensor noise stream
-        start = self.controller.commands(self.ref.pos[0])[0]
+        start = self.path.lengths[0]
         self.plant = self.plant_cls(self.robot, self.truth, self.timing.dt_dynamics, start, plant_rng)
         self.k = 0
         self.cum, self.exe = np.zeros(3), np.zeros(3)
@@ -154,9 +154,8 @@ class CdprEnv(gym.Env):
         try:
             for sub in range(n):
                 j1 = k * n + sub + 1
-                pose = self.ref.pos[self._at(j1)].copy()
-                pose[:3] += self.cum + (sub + 1) / n * self.exe
-                s = self.plant.advance(self.controller.commands(pose)[0], self.timing.chunk)
+                cmd = self.path.commands(self._at(j1), self.cum + (sub + 1) / n * self.exe)
+                s = self.plant.advance(cmd, self.timing.chunk)
             check_guards(self.robot, s, self.guards)
         except (EpisodeTerminated, PlantFailure) as exc:
             reason = str(exc)

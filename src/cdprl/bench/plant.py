@@ -15,7 +15,8 @@ reported alongside).
 * ``rtf_flexible``: :class:`cdprl.ancf.FlexiblePlant`, 4 ANCF elements per cable, same episode;
 * ``rtf_bare_solver``: the elastic model with constant commands, one ``SolveSteps`` call, no Python in the
   loop (the ceiling for this model and these solver settings); ``rtf_bare_solver_ramp``: the same with all
-  commands ramping over the episode (a moving platform needs more Newton iterations per step);
+  commands ramping by ``BARE_RAMP_M`` over the episode (a moving platform needs more Newton iterations
+  per step);
 * ``*_end_error_mm``: |p - p_ref| at the test line's end (after the hold), open loop / tension form;
 * ``gap_table``: open-loop end error with each reality gap switched off alone (``none``: all gaps on,
   ``all``: the nominal plant).
@@ -44,6 +45,7 @@ from cdprl.trajectory import trajectory_sets
 CONFIG = "config/config.yaml"
 TIMINGS = {"": Timing(0.01, 0.01, 0.01), "_2ms": Timing(0.002, 0.01, 0.01)}
 REPEATS = 3
+BARE_RAMP_M = 0.01  # m of cable paid out over the episode by every winch in ``rtf_bare_solver_ramp``
 
 
 CPU: dict[str, float] = {}  # best process CPU time per measurement [s] (robust to other processes)
@@ -98,7 +100,7 @@ def _speeds(cfg: dict, robot: Any, truth: Any, traj: Any, timing: Timing, sfx: s
         return time.perf_counter() - t0, time.process_time() - c0
 
     out = {}
-    for name, ramp in (("bare_solver", 0.0), ("bare_solver_ramp", 0.01)):
+    for name, ramp in (("bare_solver", 0.0), ("bare_solver_ramp", BARE_RAMP_M)):
         runs = [bare(ramp) for _ in range(REPEATS)]
         out[f"rtf_{name}{sfx}"] = sim_s / min(r[0] for r in runs)
         CPU[name + sfx] = min(r[1] for r in runs)
@@ -122,19 +124,18 @@ def run() -> dict[str, Any]:
     truth = plant_truth(cfg, robot)
     traj = trajectory_sets(cfg, robot)["test_line"]
     res: dict[str, Any] = {"config": CONFIG}
+    episodes = {}
     for sfx, timing in TIMINGS.items():
         res[f"episode{sfx}"] = (
             f"test_line {traj.duration:g} s, dt {timing.dt_dynamics} s, chunk {timing.chunk} s, open loop"
         )
-        figures, ep = _speeds(cfg, robot, truth, traj, timing, sfx)
+        figures, episodes[sfx] = _speeds(cfg, robot, truth, traj, timing, sfx)
         res.update(figures)
-        if not sfx:
-            ep_el = ep
-    timing = TIMINGS[""]
+    ep_el = episodes[""]  # the error figures below are at the headline timing
+    ol = Controller(robot, "open_loop")
 
-    def episode(true: Any = truth, ctrl: Controller | None = None) -> Any:
-        ctrl = ctrl or Controller(robot, "open_loop")
-        return rollout(robot, true, traj, ctrl, None, timing, np.random.default_rng(0))
+    def episode(true: Any = truth, ctrl: Controller = ol) -> Any:
+        return rollout(robot, true, traj, ctrl, None, TIMINGS[""], np.random.default_rng(0))
 
     gap_table = {"none": _end_error_mm(ep_el)}
     for gap in GAPS:

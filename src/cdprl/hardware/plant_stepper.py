@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cdprl.control import Controller
+from cdprl.control import Controller, OpenLoopPath
 from cdprl.errors import CdprlError
 from cdprl.hardware.interfaces import PlantOutput
 from cdprl.plant import ElasticPlant
@@ -42,16 +42,15 @@ class ExudynStepper:
         self.dt_s = float(dt_s)
         self.robot, self.controller = robot, Controller(robot, controller)
         self.ref = sample(traj, self.dt_s)
+        self.path = OpenLoopPath(robot, self.ref.pos) if self.controller.kind == "open_loop" else None
         first = self._commands(0, np.zeros(3))
         self.plant = plant_cls(robot, true, self.dt_s, first, np.random.default_rng(seed))
         self.k = 0
 
     def _commands(self, k: int, comp_m: np.ndarray) -> np.ndarray:
         j = min(k, self.ref.t.shape[0] - 1)
-        if self.controller.kind == "open_loop":
-            pose = self.ref.pos[j].copy()
-            pose[:3] += comp_m
-            return self.controller.commands(pose)[0]
+        if self.path is not None:
+            return self.path.commands(j, comp_m)
         if np.any(comp_m != 0.0):
             raise CdprlError("ExudynStepper: compensation needs the open-loop base controller")
         return self.controller.commands(self.ref.pos[j], self.ref.vel[j], self.ref.acc[j])[0]
