@@ -61,6 +61,8 @@ class FlexiblePlant(ElasticPlant):
     Args: as :class:`cdprl.plant.ElasticPlant`, plus ``n_elements`` (config ``plant.ancf_elements``).
     """
 
+    schedulable = False  # no recorded tensions (ANCF forces are read per element): step by step only
+
     def __init__(
         self,
         robot: Robot,
@@ -97,6 +99,7 @@ class FlexiblePlant(ElasticPlant):
         self._u = u0.astype(float).copy()
         self._u_start, self._u_target = self._u.copy(), self._u.copy()
         self._t_chunk, self._len_chunk, self._t_last = 0.0, 1.0, 0.0
+        self._t_undo, self._u_undo = 0.0, self._u  # the winches before the last step's update
         l0 = self.l_ref + self._u
         self._set: list[tuple[float, float]] = [(np.nan, np.nan)] * r.n_cables  # last (eps0, EA') set
         self._damping = (self.da * self.span / l0).tolist()  # last DA' set
@@ -186,9 +189,13 @@ class FlexiblePlant(ElasticPlant):
 
     def _per_step(self, t: float) -> bool:  # type: ignore[override]
         """Pre-step hook (t = end of the step): winch position at t, then the cables' unstretched lengths."""
+        start = t - self.solver.it.currentStepSize
+        if start < self._t_last - 1e-12:  # a failed step retried in halves: back to its start's state
+            self._t_last, self._u = self._t_undo, self._u_undo
         h = t - self._t_last
         if h <= 0.0:
             return True
+        self._t_undo, self._u_undo = self._t_last, self._u
         frac = min(max((t - self._t_chunk) / self._len_chunk, 0.0), 1.0)
         du = self._u_target - self._u_start
         c = self._u_start + frac * du

@@ -22,7 +22,7 @@ from cdprl.dataset import merge_datasets, provenance_attrs, read_dataset, write_
 from cdprl.errors import CdprlError
 from cdprl.reality import true_model
 from cdprl.robot import Robot, load_robot
-from cdprl.rollout import Episode, Timing, rollout
+from cdprl.rollout import Episode, ReferencePolicy, Timing, rollout
 from cdprl.trajectory import trajectory_sets
 
 __all__ = [
@@ -137,7 +137,7 @@ def collect_shard(
             truth,
             sets[name],
             controller,
-            lambda obs, info: behaviour(info["acc_ref"], info["dx_ref"], info["homing"]),
+            ReferencePolicy(lambda info: behaviour(info["acc_ref"], info["dx_ref"], info["homing"])),
             timing,
             rng,
             bound,

@@ -31,8 +31,12 @@ Model (SI units):
   value E reaches at the chunk's end (second-order error in the platform's motion over one chunk), so
   the pulley costs no parameter updates; the encoders read u = q + E.
 * solver: generalized-alpha (spectral radius 0.8), modified Newton (relative / absolute tolerance 1e-5 /
-  1e-4), dense LU; one ``SolveSteps`` call per episode (:meth:`ElasticPlant.run`) or per chunk
-  (:meth:`ElasticPlant.advance`).
+  1e-4), dense LU; one ``SolveSteps`` call per episode (:meth:`ElasticPlant.run`, a callback reads the
+  state at every chunk; :meth:`ElasticPlant.run_schedule`, commands known in advance, the state read back
+  from Exudyn's sensors afterwards) or per chunk (:meth:`ElasticPlant.advance`).  A step whose Newton
+  iteration fails is retried in halves, which stay halved to the end of the call (the steps stay on the
+  chunk grid); each chunk's boundary update runs once, at the step that starts the chunk.  The boundary
+  arithmetic is compiled (:mod:`cdprl.drives`).
 
 The plant knows nothing about trajectories or policies: it takes cable-length commands in *encoder*
 length (what the PLC commands) and returns sensor readings.
@@ -40,7 +44,6 @@ length (what the PLC commands) and returns sensor readings.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -55,9 +58,11 @@ from exudyn.itemInterface import (
     ObjectGenericODE2,
     ObjectGround,
     ObjectMass1D,
+    SensorObject,
 )
 from exudyn.rigidBodyUtilities import RigidBodyInertia
 
+from cdprl.drives import drive_update, euler_rows, pulley_excess, winch_lengths
 from cdprl.errors import CdprlError
 from cdprl.kinematics import inverse_kinematics, rotation_matrix
 from cdprl.reality import TrueModel
@@ -65,7 +70,7 @@ from cdprl.robot import Robot
 from cdprl.statics import cable_paths, static_equilibrium
 from cdprl.tension import closed_form, gravity_wrench
 
-__all__ = ["ElasticPlant", "PlantState", "euler_xyz_from_matrix"]
+__all__ = ["ElasticPlant", "PlantState", "Readings", "euler_xyz_from_matrix"]
 
 
 @dataclass(frozen=True)
@@ -78,6 +83,49 @@ class PlantState:
     tensions: np.ndarray  # (m,) measured tensions [N] (noise, bias)
     true_tensions: np.ndarray  # (m,) N
     winch: np.ndarray  # (m,) true paid-out length u [m]
+
+
+@dataclass(frozen=True)
+class Readings:
+    """:class:`PlantState` fields at n instants, stacked (row i = instant i); same units."""
+
+    t: np.ndarray  # (n,) s
+    pose: np.ndarray  # (n, 6)
+    encoders: np.ndarray  # (n, m)
+    tensions: np.ndarray  # (n, m)
+    true_tensions: np.ndarray  # (n, m)
+    winch: np.ndarray  # (n, m)
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def head(self, n: int) -> Readings:
+        """The first n readings."""
+        return Readings(
+            *(getattr(self, f)[:n] for f in ("t", "pose", "encoders", "tensions", "true_tensions", "winch"))
+        )
+
+    def state(self, i: int) -> PlantState:
+        return PlantState(
+            float(self.t[i]),
+            self.pose[i],
+            self.encoders[i],
+            self.tensions[i],
+            self.true_tensions[i],
+            self.winch[i],
+        )
+
+    @classmethod
+    def stack(cls, states: list[PlantState], m: int) -> Readings:
+        """Readings from a list of states (``m`` cables: the width when the list is empty)."""
+        if not states:
+            return cls(np.zeros(0), np.zeros((0, 6)), *(np.zeros((0, m)) for _ in range(4)))
+        return cls(
+            np.array([s.t for s in states]),
+            *(np.array([getattr(s, f) for s in states]) for f in ("pose", "encoders", "tensions")),
+            np.array([s.true_tensions for s in states]),
+            np.array([s.winch for s in states]),
+        )
 
 
 def _coordinate(mbs, initial: float, mass: float, velocity: float = 0.0) -> tuple[int, int]:
@@ -97,9 +145,9 @@ def _coordinate(mbs, initial: float, mass: float, velocity: float = 0.0) -> tupl
 
 def euler_xyz_from_matrix(R: np.ndarray) -> np.ndarray:
     """Angles (alpha, beta, gamma) with R = Rx(alpha) Ry(beta) Rz(gamma) (|beta| < pi/2)."""
-    r = np.asarray(R, dtype=float).reshape(9).tolist()  # scalar math: ~10x faster than numpy on a 3x3
-    beta = math.asin(min(max(r[2], -1.0), 1.0))
-    return np.array([math.atan2(-r[5], r[8]), beta, math.atan2(-r[1], r[0])])
+    out = np.empty((1, 3))
+    euler_rows(np.ascontiguousarray(R, dtype=float).reshape(1, 3, 3), out)
+    return out[0]
 
 
 _POSITION = exu.OutputVariableType.Position
@@ -125,7 +173,8 @@ class ElasticPlant:
         self, robot: Robot, true: TrueModel, dt: float, start_commands: np.ndarray, rng: np.random.Generator
     ) -> None:
         self.robot, self.true, self.dt, self.rng = robot, true, float(dt), rng
-        self._axes = np.asarray(true.pulley_axes, float).tolist()
+        self._pulley = true.pulley_radius > 0.0  # swivelling pulleys modelled (reality gap)
+        self._axes_arr = np.ascontiguousarray(true.pulley_axes, dtype=float)  # (m, 3) unit swivel axes
         m = robot.n_cables
         servo = robot.winch["servo"]
         self.k_pos = float(servo["position_gain"])  # 1/s
@@ -158,9 +207,7 @@ class ElasticPlant:
             true.pulley_axes,
         )
         self._build(pose0, u0, f0)
-        self.cmd = u0.copy()
-        self.hold = -f0.copy()  # integral of the drives' velocity loops [N]: holds the cable tension
-        self._u_prev, self._cmd_prev = u0.copy(), u0.copy()
+        self.cmd = u0.copy()  # drive commands at the current chunk's end [m] (true paid-out length)
         self.t = 0.0
         self.m = m
         self._last_chunk = 0.0
@@ -177,27 +224,14 @@ class ElasticPlant:
         straight = np.linalg.norm(pts - self.true.base_anchors, axis=-1)
         return lengths, lengths - straight
 
-    def _pulley_excess(self, pos: np.ndarray, R: np.ndarray) -> list[float]:
-        """Excess path length over the pulleys [m] (m,) for platform position (3,) and rotation (3, 3).
-
-        The geometry of :func:`cdprl.statics.cable_paths` (wrap r * angle + tangent, minus the straight
-        span) for one pose in scalar math: it runs at every chunk boundary, where numpy's per-call overhead
-        on 8-element arrays costs ~5x more.
-        """
+    def _pulley_excess(self, pos: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """Excess path length over the pulleys [m] (m,) for platform position (3,) and rotation (3, 3)
+        (the geometry of :func:`cdprl.statics.cable_paths` for one pose, compiled: :mod:`cdprl.drives`)."""
         tm = self.true
-        r = tm.pulley_radius
-        d_all = (pos + tm.platform_anchors @ R.T - tm.base_anchors).tolist()
-        out = []
-        for (dx, dy, dz), (wx, wy, wz) in zip(d_all, self._axes, strict=True):
-            z = dx * wx + dy * wy + dz * wz  # along the swivel axis
-            hx, hy, hz = dx - z * wx, dy - z * wy, dz - z * wz
-            x = math.sqrt(hx * hx + hy * hy + hz * hz) - r  # from the pulley centre, in its plane
-            if x <= 0.0:
-                raise CdprlError("pulley: platform point lies within a pulley radius of a swivel axis")
-            rho2 = x * x + z * z
-            phi = math.atan2(z, x) - math.acos(min(r / math.sqrt(rho2), 1.0))
-            wrap = (phi - math.pi) % (2.0 * math.pi)
-            out.append(r * wrap + math.sqrt(max(rho2 - r * r, 0.0)) - math.sqrt(dx * dx + dy * dy + dz * dz))
+        d = pos + tm.platform_anchors @ R.T - tm.base_anchors
+        out = np.empty(len(d))
+        if pulley_excess(d, self._axes_arr, tm.pulley_radius, out) >= 0:
+            raise CdprlError("pulley: platform point lies within a pulley radius of a swivel axis")
         return out
 
     def winch_from_commands(self, enc_cmd: np.ndarray) -> np.ndarray:
@@ -272,11 +306,22 @@ class ElasticPlant:
         damping[np.arange(m), np.arange(m)] = self.k_vel  # velocity loop; its feed-forward is in _force
         # pulley excess since the start, E(t) = E_start + slope (t - t_start) (module doc), and the excess of
         # the pose measured at the previous chunk boundary (for the extrapolation)
-        self._e0 = np.zeros(m)
-        if tm.pulley_radius > 0.0:
-            self._e0 = np.array(self._pulley_excess(pose0[:3], rotation_matrix(pose0[3:6])))
-        self._e_start, self._e_slope, self._e_t = np.zeros(m), np.zeros(m), 0.0
-        self._e_prev = np.zeros(m)
+        # the drives' state, rows (cdprl.drives.drive_update): command c, previous command, previous winch u,
+        # velocity-loop integral (starts holding the cable tension), E at the chunk start, E's slope,
+        # previous measured excess, excess at the start e0
+        self._ds = np.zeros((8, m))
+        self._ds[0:3] = u0
+        self._ds[3] = -f0
+        self._e0 = self._ds[7]
+        self._e_t = 0.0  # when E's current line starts [s]
+        if self._pulley:
+            self._e0[:] = self._pulley_excess(pose0[:3], rotation_matrix(pose0[3:6]))
+        self._excess = np.zeros(m)  # scratch: the measured pulley excess [m]
+        self._no_pulley = np.zeros((m, 3))  # d when no pulleys are modelled
+        self._gains = np.array(
+            [self.k_pos, self.k_vel / self.t_int, self.k_pos * self.k_vel, self.k_vel], dtype=float
+        )
+        self._k_col, self._f_col = self._K[:m, m], self._force[:m]  # views the drive update writes into
         self.o_drive = mbs.AddObject(
             ObjectGenericODE2(
                 nodeNumbers=[self._n_drive_node],
@@ -311,6 +356,15 @@ class ElasticPlant:
                 )
             )
             self.o_cable.append(o_c)
+        # rope tensions recorded by Exudyn while a schedule runs (run_schedule: no Python reads per chunk)
+        self._s_tension = [
+            mbs.AddSensor(
+                SensorObject(
+                    objectNumber=o, outputVariableType=_FORCE_LOCAL, storeInternal=True, writeToFile=False
+                )
+            )
+            for o in self.o_cable
+        ]
 
     def _winch_indices(self, mbs) -> np.ndarray:
         """ODE2 indices of the winch coordinates u_i (one GetODE2Coordinates call reads all of them)."""
@@ -329,7 +383,13 @@ class ElasticPlant:
         ti.newton.relativeTolerance = 1e-5
         ti.newton.absoluteTolerance = 1e-4
         ti.generalizedAlpha.spectralRadius = 0.8
+        # a step whose Newton iteration fails is retried in halves; Exudyn would double the step again after
+        # 10 good ones, from wherever it is, and the steps could then straddle chunk boundaries (a chunk's
+        # update must start a step: ElasticPlant._boundaries).  Halved steps stay halved to the end of the
+        # solver call instead, so the steps stay on the grid (dt / 2^n)
+        ti.adaptiveStepRecoverySteps = 2**30
         s.solution.file.write = False
+        s.solution.sensors.active = False  # recording on only inside run_schedule
         s.parallel.numberOfThreads = 1
         s.linearSolver.solverType = exu.LinearSolverType.EXUdense
         s.show.computationTime = False
@@ -342,44 +402,53 @@ class ElasticPlant:
 
         ``now``: the state at this instant if already read (saves re-reading the winches and the pose).
         """
-        mbs = self.mbs
         u = self._winch() if now is None else now.winch
-        if self.t > 0.0:
-            # PI velocity loop of the drive, integral updated once per chunk:
-            # dI = K_vel / T_i * int(v_cmd - v)
-            # with v_cmd = K_v (c - u) (+ dc/dt with feed-forward); holds the static load without
-            # removing the position loop's following error v / K_v when feed-forward is off.
-            dv = self.k_pos * (self.cmd - u) * self._last_chunk - (u - self._u_prev)
-            if not self.true.servo_lag:
-                dv += self.cmd - self._cmd_prev
-            self.hold += self.k_vel / self.t_int * dv
-        self._u_prev = u  # one sensor read serves both uses (same state)
-        self._cmd_prev = self.cmd
-        target = self.winch_from_commands(np.asarray(enc_cmd_end, float))
-        vel = (target - self.cmd) / duration
-        e_start = self._excess_at(self.t)
-        if self.true.pulley_radius > 0.0:
+        frame = None
+        if self._pulley:
             # the platform frame of ``now`` (read with it), else read now (state() would draw sensor noise)
             frame = self._last_frame if now is not None and now is self._last_state else self._frame()
-            e = np.array(self._pulley_excess(*frame)) - self._e0
-            e_end = e if self.t == 0.0 else e + (e - self._e_prev) * (duration / self._last_chunk)
-            self._e_prev = e
-            self._e_slope = (e_end - e_start) / duration
-        self._e_start, self._e_t = e_start, self.t
-        # drives (module doc): q = u - E tracks c - E, c - E = cmd - E_start + (vel - slope) (tau - t)
-        m, k = self.m, self._k_drive
-        rate = vel - self._e_slope
-        self._K[:m, m] = -k * rate
-        mbs.SetObjectParameter(self.o_drive, "stiffnessMatrix", self._K)
-        feed = -self._e_slope if self.true.servo_lag else rate  # velocity loop: K_vel (q' - feed)
-        self._force[:m] = k * (self.cmd - e_start - rate * self.t) + self.hold + self.k_vel * feed
-        mbs.SetObjectParameter(self.o_drive, "forceVector", self._force)
+        target = self.winch_from_commands(np.asarray(enc_cmd_end, float))
+        self._drive_update(target, duration, u, frame)
         self.cmd = target
+
+    def _drive_update(
+        self, target: np.ndarray, duration: float, u: np.ndarray, frame: tuple[np.ndarray, np.ndarray] | None
+    ) -> None:
+        """The drives' chunk boundary (module doc; :func:`cdprl.drives.drive_update`) for paid-out targets
+        (m,) [m] at the chunk's end, the winches ``u`` (m,) [m] now and the platform frame (pulleys)."""
+        tm = self.true
+        d, radius = self._no_pulley, 0.0
+        if frame is not None:
+            pos, R = frame
+            d, radius = pos + tm.platform_anchors @ R.T - tm.base_anchors, tm.pulley_radius
+        bad = drive_update(
+            self.t,
+            self._e_t,
+            duration,
+            self._last_chunk,
+            self._gains,
+            not tm.servo_lag,
+            target,
+            u,
+            d,
+            self._axes_arr,
+            radius,
+            self._ds,
+            self._excess,
+            self._k_col,
+            self._f_col,
+        )
+        if bad >= 0:
+            raise CdprlError("pulley: platform point lies within a pulley radius of a swivel axis")
+        self._e_t = self.t
+        set_parameter = self.mbs.SetObjectParameter
+        set_parameter(self.o_drive, "stiffnessMatrix", self._K)
+        set_parameter(self.o_drive, "forceVector", self._force)
         self._last_chunk = duration
 
     def _excess_at(self, t: float) -> np.ndarray:
         """Pulley excess since the start E(t) (m,) [m] on the current chunk's line (module doc)."""
-        return self._e_start + self._e_slope * (t - self._e_t)
+        return self._ds[4] + self._ds[5] * (t - self._e_t)
 
     def _steps(self, duration: float) -> int:
         n = int(round(duration / self.dt))
@@ -429,6 +498,33 @@ class ElasticPlant:
             self._per_step(t)
         return True
 
+    def _boundaries(self, t0: float, chunk: float, n_chunks: int) -> Callable[[float], int]:
+        """For a pre-step hook (t = the end of the step about to be solved): the index k of the chunk
+        boundary t0 + k chunk at which the step starts, the first time such a step is tried, else -1.
+
+        A step whose Newton iteration fails is retried by Exudyn in halves (pre-step hook called again from
+        the same start): the boundary's update must run once, with the state at the boundary, and not again
+        for a retry or for the second half starting mid-chunk.  A step that starts beyond the next boundary
+        (the step sequence off the chunk grid) raises :class:`PlantFailure`: never a late update.
+        """
+        it, nxt = self.solver.it, [0]
+
+        def boundary(t: float) -> int:
+            k = nxt[0]
+            if k >= n_chunks:
+                return -1
+            start, t_k = t - it.currentStepSize, t0 + k * chunk
+            if start < t_k - 1e-9:
+                return -1  # inside a chunk, or a retry of a boundary already done
+            if start > t_k + 1e-9:
+                raise PlantFailure(
+                    f"solver step from t = {start:.6f} s skipped the chunk boundary {t_k:.6f} s"
+                )
+            nxt[0] = k + 1
+            return k
+
+        return boundary
+
     def run(
         self, n_chunks: int, chunk: float, on_chunk: Callable[[int, PlantState], np.ndarray]
     ) -> PlantState:
@@ -441,12 +537,13 @@ class ElasticPlant:
         t0 = self.t
         self._error: BaseException | None = None
 
+        boundary = self._boundaries(t0, chunk, n_chunks)
+
         def pre_step(mbs, t: float) -> bool:
-            j = int(round((t - t0) / self.dt)) - 1  # index of the step that ends at t
-            if j % spc:
-                return True
-            k = j // spc
             try:
+                k = boundary(t)
+                if k < 0:
+                    return True
                 self.t = round(t0 + k * chunk, 12)
                 now = self.state()
                 self._chunk_start(on_chunk(k, now), chunk, now)
@@ -475,6 +572,92 @@ class ElasticPlant:
             raise self._error
         self.t = round(t0 + n_chunks * chunk, 12)
         return self.state()
+
+    schedulable = True  # run_schedule is available (the flexible plant has no recorded tensions)
+
+    def run_schedule(
+        self, commands: np.ndarray, chunk: float, every: int, noise: np.ndarray | None
+    ) -> tuple[Readings, PlantFailure | None]:
+        """Simulate ``len(commands)`` chunks in one solver call with every command known in advance.
+
+        ``commands[k]``: the encoder-length command (m,) [m] for the end of chunk k (open loop, or a
+        compensation decided from the reference alone).  Python runs at each chunk boundary only for the
+        plant's own feedback (drive integral, pulley excess); the tensions are recorded by Exudyn sensors
+        and read back at the end.  Returns the readings at chunk boundaries 0, ``every``, 2 ``every``, ...
+        and, if the run completes, at its end, with ``noise[i]`` the tension noise (m,) [N] of reading i
+        (None: no noise), so that the caller can draw it in the order of the step-by-step path: the
+        readings are then the same bits as :meth:`state` at those instants of :meth:`run`.  Second value:
+        the solver failure that ended the run early, else None (the readings up to it stay valid).
+        Needs a fresh plant (t = 0).
+        """
+        if self.t != 0.0:
+            raise CdprlError(f"run_schedule: needs a fresh plant (t = 0), not t = {self.t} s")
+        spc, n, m = self._steps(chunk), len(commands), self.m
+        targets = self.winch_from_commands(np.asarray(commands, float))
+        rows = n // every + 1  # readings at the boundaries 0, every, ... and the end
+        t_r, pos_r, rot_r, u_r = (
+            np.zeros(rows),
+            np.zeros((rows, 3)),
+            np.zeros((rows, 3, 3)),
+            np.zeros((rows, m)),
+        )
+        done = [0]  # readings taken at boundaries
+        mbs, node, com, pulley, ds = self.mbs, self.n_body, self._com, self._pulley, self._ds
+        get_q, get, idx = mbs.systemData.GetODE2Coordinates, mbs.GetNodeOutput, self._i_winch
+        boundary = self._boundaries(0.0, chunk, n)
+        self._error = None
+
+        def pre_step(mbs, t: float) -> bool:
+            try:
+                k = boundary(t)
+                if k < 0:
+                    return True
+                self.t = tk = round(k * chunk, 12)
+                i, record = divmod(k, every)[0], k % every == 0
+                u = u_r[i] if record else np.empty(m)
+                winch_lengths(get_q(), idx, ds, tk - self._e_t, u)  # as _winch()
+                frame = None
+                if record or pulley:
+                    R = np.asarray(get(node, _ROTATION)).reshape(3, 3)
+                    frame = np.asarray(get(node, _POSITION)) - R @ com, R  # as _frame()
+                if record:
+                    t_r[i], pos_r[i], rot_r[i] = tk, frame[0], R
+                    done[0] = i + 1
+                self._drive_update(targets[k], chunk, u, frame if pulley else None)
+            except BaseException as exc:
+                self._error = exc
+                return False
+            return True
+
+        sensors = self.settings.solution.sensors
+        sensors.active, sensors.writePeriod = True, every * chunk
+        mbs.SetPreStepUserFunction(pre_step)
+        self._advance_hook = False
+        failure: PlantFailure | None = None
+        try:
+            self._solve(n * chunk, n * spc)
+        except PlantFailure as exc:
+            failure = exc
+        finally:
+            mbs.SetPreStepUserFunction(0)
+            sensors.active = False
+        self._has_jacobian = True
+        if isinstance(self._error, PlantFailure):
+            failure = self._error
+        elif self._error is not None:
+            raise self._error
+        r = done[0]
+        if failure is None:  # the end
+            self.t = t_r[r] = round(n * chunk, 12)
+            pos_r[r], rot_r[r] = self._frame()
+            u_r[r] = self._winch()
+            r += 1
+        recorded = [mbs.GetSensorStoredData(s) for s in self._s_tension]
+        if len(recorded[0]) < r or np.abs(recorded[0][:r, 0] - t_r[:r]).max(initial=0.0) > 1e-9:
+            raise CdprlError(f"run_schedule: the recorded tensions miss chunk boundaries (step {self.dt} s)")
+        f = np.column_stack([x[:r, 1] for x in recorded])
+        z = None if noise is None else noise[:r]
+        return self._readings(t_r[:r], pos_r[:r], rot_r[:r], u_r[:r], f, z), failure
 
     # ---------------------------------------------------------------- sensors
     def _frame(self) -> tuple[np.ndarray, np.ndarray]:
@@ -508,24 +691,63 @@ class ElasticPlant:
     _last_frame: tuple[np.ndarray, np.ndarray] | None = None
 
     def state(self) -> PlantState:
-        tm = self.true
-        pos, R = self._last_frame = self._frame()
-        u = self._winch()
-        f = self._tensions()
-        q = self.enc_quantum
-        enc = self.enc_home + np.round(u / tm.drum_scale / q) * q
-        meas = f * (1.0 + tm.tension_bias)
-        if tm.tension_sigma > 0:
-            meas = meas + self.rng.normal(size=self.m) * tm.tension_sigma
-        st = self._last_state = PlantState(
-            t=self.t,
+        """The sensor readings now (draws the tension noise)."""
+        frame = self._last_frame = self._frame()
+        st = self._last_state = self._reading(
+            self.t, frame, self._winch(), self._tensions(), self._tension_noise()
+        )
+        return st
+
+    def _tension_noise(self, rows: int | None = None) -> np.ndarray | None:
+        """The tension sensors' noise [N] of one reading (m,), or of ``rows`` readings (rows, m): the same
+        draws as that many single calls; None without noise (draws nothing)."""
+        sigma = self.true.tension_sigma
+        if sigma <= 0:
+            return None
+        return self.rng.normal(size=self.m if rows is None else (rows, self.m)) * sigma
+
+    def _reading(
+        self,
+        t: float,
+        frame: tuple[np.ndarray, np.ndarray],
+        u: np.ndarray,
+        f: np.ndarray,
+        noise: np.ndarray | None,
+    ) -> PlantState:
+        """Sensor readings from the true state: platform frame, winches u [m], rope tensions f [N]."""
+        pos, R = frame
+        return PlantState(
+            t=t,
             pose=np.concatenate([pos, euler_xyz_from_matrix(R)]),
-            encoders=enc,
-            tensions=meas,
+            encoders=self._encoders(u),
+            tensions=self._measured(f, noise),
             true_tensions=f,
             winch=u,
         )
-        return st
+
+    def _readings(
+        self,
+        t: np.ndarray,
+        pos: np.ndarray,
+        R: np.ndarray,
+        u: np.ndarray,
+        f: np.ndarray,
+        noise: np.ndarray | None,
+    ) -> Readings:
+        """:meth:`_reading` for n instants at once: t (n,), pos (n, 3), R (n, 3, 3), u and f (n, m)."""
+        angles = np.empty((len(t), 3))
+        euler_rows(R, angles)
+        return Readings(t, np.hstack([pos, angles]), self._encoders(u), self._measured(f, noise), f, u)
+
+    def _encoders(self, u: np.ndarray) -> np.ndarray:
+        """Encoder lengths [m] (..., m) for paid-out lengths u: nominal drum radius, quantised."""
+        q = self.enc_quantum
+        return self.enc_home + np.round(u / self.true.drum_scale / q) * q
+
+    def _measured(self, f: np.ndarray, noise: np.ndarray | None) -> np.ndarray:
+        """Measured tensions [N] (..., m) for true tensions f: relative bias, plus the noise draw."""
+        meas = f * (1.0 + self.true.tension_bias)
+        return meas if noise is None else meas + noise
 
 
 class PlantFailure(CdprlError):

@@ -19,12 +19,13 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from cdprl.control import Controller, OpenLoopPath
 from cdprl.errors import CdprlError
-from cdprl.plant import ElasticPlant, PlantFailure, PlantState
+from cdprl.plant import ElasticPlant, PlantFailure, PlantState, Readings
 from cdprl.reality import TrueModel
 from cdprl.robot import Robot
 from cdprl.trajectory import Trajectory, sample
@@ -34,10 +35,13 @@ __all__ = [
     "Episode",
     "EpisodeTerminated",
     "Guards",
+    "ReferencePolicy",
     "Timing",
     "check_guards",
     "chunks_per_action",
     "episode_steps",
+    "first_violation",
+    "observations",
     "reward_mm",
     "rollout",
 ]
@@ -101,6 +105,25 @@ def check_guards(robot: Robot, s: PlantState, guards: Guards) -> None:
         raise EpisodeTerminated(f"left the workspace at t = {s.t:.3f} s")
 
 
+def first_violation(robot: Robot, readings: Readings, guards: Guards, upto: int) -> int | None:
+    """Index of the first of readings 0..upto-1 at which :func:`check_guards` trips, else None."""
+    f, p, m = readings.true_tensions[:upto], readings.pose[:upto, :3], guards.workspace_margin
+    bad = (f.min(axis=1, initial=np.inf) < guards.slack_n) | (
+        f.max(axis=1, initial=-np.inf) > guards.over_tension_factor * robot.f_max
+    )
+    lo, hi = robot.workspace_lower[:3] - m, robot.workspace_upper[:3] + m
+    bad |= np.any((p < lo) | (p > hi), axis=1)
+    return int(np.argmax(bad)) if bad.any() else None
+
+
+def observations(
+    enc_prev: np.ndarray, enc: np.ndarray, p_done: np.ndarray, ten: np.ndarray, nxt: np.ndarray, bound: float
+) -> np.ndarray:
+    """States (n, 30) of §2.4: encoders at t_{k-1} and t_k [m], p_ref when the action decided now
+    completes [m], measured tensions [N], the action to be performed in this cycle / bound."""
+    return np.hstack([enc_prev, enc, p_done, ten, nxt / bound])
+
+
 def chunks_per_action(timing: Timing) -> int:
     """Number n of plant chunks per action cycle (``dt_action = n chunk``), else :class:`CdprlError`."""
     n_sub = int(round(timing.dt_action / timing.chunk))
@@ -124,6 +147,22 @@ def reward_mm(p: np.ndarray, p_ref: np.ndarray, executed_m: np.ndarray, c: float
 Policy = Callable[[np.ndarray, dict], np.ndarray]  # (obs (30,), ref info) -> act [m] (3,)
 
 
+class ReferencePolicy:
+    """A compensation policy that decides from the reference alone, never from the observation (the
+    behaviour policies of eq. 14-15): ``fn(info) -> act`` [m] (3,), ``info`` as for :data:`Policy`.
+
+    The rollout then decides every action before the episode and runs the plant in one solver call with
+    Python only for the plant's own feedback (:meth:`cdprl.plant.ElasticPlant.run_schedule`); the episode
+    is the same bits as the step-by-step path.
+    """
+
+    def __init__(self, fn: Callable[[dict], np.ndarray]) -> None:
+        self.fn = fn
+
+    def __call__(self, obs: np.ndarray | None, info: dict) -> np.ndarray:
+        return self.fn(info)
+
+
 def rollout(
     robot: Robot,
     true: TrueModel,
@@ -136,10 +175,13 @@ def rollout(
     reward_c: float = 10.0,
     guards: Guards = Guards(),
     plant_cls: Callable[..., ElasticPlant] = ElasticPlant,
+    scheduled: bool | None = None,
 ) -> Episode:
     """Run one episode; ``policy`` None = no compensation (the base controller alone).
 
     ``plant_cls``: the plant model (:class:`ElasticPlant`, or :class:`cdprl.ancf.FlexiblePlant`).
+    ``scheduled``: decide every command before the episode (:class:`ReferencePolicy` or no policy, on a
+    plant with ``run_schedule``); None: whenever possible, False: step by step (same result, slower).
     """
     n_sub = chunks_per_action(timing)
     ref = sample(traj, timing.chunk)
@@ -159,103 +201,149 @@ def rollout(
     path = OpenLoopPath(robot, ref.pos) if fixed_cmds is None else None
     start_cmd = fixed_cmds[0] if fixed_cmds is not None else path.lengths[0]
     plant = plant_cls(robot, true, timing.dt_dynamics, start_cmd, rng)
+    can_schedule = (policy is None or isinstance(policy, ReferencePolicy)) and plant.schedulable
+    if scheduled and not can_schedule:
+        raise CdprlError("rollout: scheduled needs a ReferencePolicy (or none) and a plant with run_schedule")
+    scheduled = can_schedule if scheduled is None else scheduled
 
-    m = robot.n_cables
-    K = steps
-    rec = {
-        k: np.zeros(s)
-        for k, s in dict(
-            obs=(K + 1, OBS_DIM),
-            act=(K, 3),
-            exe=(K, 3),
-            rew=(K,),
-            p=(K + 1, 3),
-            pref=(K + 1, 3),
-            pcmd=(K + 1, 3),
-            cum=(K + 1, 3),
-            enc=(K + 1, m),
-            ten=(K + 1, m),
-            t=(K + 1,),
-        ).items()
-    }
-    homing = np.zeros(K + 1, bool)
+    m, K = robot.n_cables, steps
+    # the controller's side per cycle k (rows k = 0..K): compensation performed (exe), cumulative (cum),
+    # "the action to be performed" (obs part 5) and the action decided (act)
+    exe, act, cum, nxt = np.zeros((K, 3)), np.zeros((K, 3)), np.zeros((K + 1, 3)), np.zeros((K + 1, 3))
     pending: deque[np.ndarray] = deque([np.zeros(3)] * timing.delay)
-    st = {"cum": np.zeros(3), "exe": np.zeros(3), "enc_prev": None, "k_done": -1}
+    st = {"cum": np.zeros(3), "exe": np.zeros(3), "k_done": -1}
+    cycle_ref = np.minimum(np.arange(K + 1) * n_sub, n_ref - 1)  # reference sample of each cycle start
+    done_ref = np.minimum((np.arange(K + 1) + timing.delay + 1) * n_sub, n_ref - 1)  # when act_k completes
 
-    def observe(k: int, s: PlantState) -> np.ndarray:
-        enc_prev = s.encoders if st["enc_prev"] is None else st["enc_prev"]
-        j_done = at((k + timing.delay + 1) * n_sub)  # when the action decided now completes
-        nxt = pending[0] if pending else st["exe"]
-        return np.concatenate([enc_prev, s.encoders, ref.pos[j_done, :3], s.tensions, nxt / action_bound])
+    def begin_cycle(k: int) -> None:  # eq. 16-17, §3.2
+        st["cum"] = st["cum"] + st["exe"]  # the previous cycle's action is now fully performed
+        if k < K:
+            st["exe"] = exe[k] = pending.popleft()
+        cum[k] = st["cum"]
+        nxt[k] = pending[0] if pending else st["exe"]
 
-    def check(s: PlantState) -> None:
-        check_guards(robot, s, guards)
+    def decide(k: int, obs: np.ndarray | None) -> None:
+        a = np.zeros(3)
+        if policy is not None:
+            j0, j1 = at((k + timing.delay) * n_sub), at((k + timing.delay + 1) * n_sub)
+            info = {
+                "acc_ref": ref.acc[j1],
+                "dx_ref": ref.pos[j1] - ref.pos[j0],
+                "homing": bool(ref.homing[j1]),
+            }
+            a = np.clip(np.asarray(policy(obs, info), float), -action_bound, action_bound)
+        pending.append(a)
+        act[k] = a
 
-    def record_cycle(k: int, s: PlantState) -> None:
-        j = at(k * n_sub)
-        rec["t"][k] = s.t
-        rec["p"][k], rec["pref"][k] = s.pose[:3], ref.pos[j, :3]
-        rec["cum"][k], rec["enc"][k], rec["ten"][k] = st["cum"], s.encoders, s.tensions
-        rec["pcmd"][k] = ref.pos[j, :3] + st["cum"]
-        homing[k] = bool(ref.homing[j])
-        if k > 0:  # reward of the transition k-1 -> k (eq. 10, mm)
-            err_mm = 1e3 * np.linalg.norm(s.pose[:3] - ref.pos[j, :3])
-            rec["rew"][k - 1] = -err_mm - reward_c * float(np.sum((1e3 * rec["exe"][k - 1]) ** 2))
-
-    def on_chunk(jc: int, s: PlantState) -> np.ndarray:
-        k, sub = divmod(jc, n_sub)
-        if sub == 0:
-            check(s)
-            st["cum"] = st["cum"] + st["exe"]  # the previous cycle's action is now fully performed
-            st["exe"] = pending.popleft()
-            record_cycle(k, s)
-            obs = observe(k, s)
-            rec["obs"][k] = obs
-            if policy is None:
-                act = np.zeros(3)
-            else:
-                j0, j1 = at((k + timing.delay) * n_sub), at((k + timing.delay + 1) * n_sub)
-                info = {
-                    "acc_ref": ref.acc[j1],
-                    "dx_ref": ref.pos[j1] - ref.pos[j0],
-                    "homing": bool(ref.homing[j1]),
-                }
-                act = np.clip(np.asarray(policy(obs, info), float), -action_bound, action_bound)
-            pending.append(act)
-            rec["act"][k], rec["exe"][k] = act, st["exe"]
-            st["enc_prev"] = s.encoders
-            st["k_done"] = k
-        j1 = jc + 1
+    def command(jc: int) -> np.ndarray:  # encoder command at the end of chunk jc
         if fixed_cmds is not None:
-            return fixed_cmds[j1]
-        return path.commands(at(j1), st["cum"] + (sub + 1) / n_sub * st["exe"])
+            return fixed_cmds[jc + 1]
+        return path.commands(at(jc + 1), st["cum"] + (jc % n_sub + 1) / n_sub * st["exe"])
 
-    terminated, reason = False, ""
-    try:
-        final = plant.run(n_chunks, timing.chunk, on_chunk)
-        st["cum"] = st["cum"] + st["exe"]
-        record_cycle(K, final)
-        rec["obs"][K] = observe(K, final)
-        last = K
-    except (EpisodeTerminated, PlantFailure) as exc:
-        terminated, reason = True, str(exc)
-        last = st["k_done"]  # cycles 0..last were decided; truncate to the last complete transition
-        last = max(last, 0)
-    n = last  # number of complete transitions
+    def observe(k: slice, enc_prev: np.ndarray, enc: np.ndarray, ten: np.ndarray) -> np.ndarray:
+        return observations(enc_prev, enc, ref.pos[done_ref[k], :3], ten, nxt[k], action_bound)
+
+    terminated, reason, last = False, "", K
+    if scheduled:  # the controller's side for the whole episode first, in the step-by-step order of draws
+        if policy is None:  # no compensation: the base controller's commands, readings' noise in one draw
+            noise = plant._tension_noise(n_chunks + 1)  # every chunk boundary reads (kept at cycle starts)
+            noise = None if noise is None else noise[::n_sub]
+            j_end = np.minimum(np.arange(1, n_chunks + 1), n_ref - 1)
+            cmds = fixed_cmds[1 : n_chunks + 1] if fixed_cmds is not None else path.lengths[j_end]
+        else:
+            cmds, draws = np.empty((n_chunks, m)), []
+            for jc in range(n_chunks):
+                k, sub = divmod(jc, n_sub)
+                z = plant._tension_noise()  # drawn by every reading (kept at cycle starts)
+                if sub == 0:
+                    draws.append(z)
+                    begin_cycle(k)
+                    decide(k, None)
+                cmds[jc] = command(jc)
+            begin_cycle(K)
+            draws.append(plant._tension_noise())
+            noise = None if draws[0] is None else np.array(draws)
+        readings, failure = plant.run_schedule(cmds, timing.chunk, n_sub, noise)
+        k_bad = first_violation(robot, readings, guards, min(len(readings), K))
+        if k_bad is not None:
+            terminated, last = True, max(k_bad - 1, 0)
+            try:
+                check_guards(robot, readings.state(k_bad), guards)
+            except EpisodeTerminated as exc:
+                reason = str(exc)
+            readings = readings.head(k_bad)
+        elif failure is not None:
+            terminated, reason, last = True, str(failure), max(len(readings) - 1, 0)
+    else:
+        states: list[PlantState] = []
+
+        def on_chunk(jc: int, s: PlantState) -> np.ndarray:  # both sides at every cycle start
+            k, sub = divmod(jc, n_sub)
+            if sub == 0:
+                check_guards(robot, s, guards)
+                begin_cycle(k)
+                prev = states[-1].encoders if states else s.encoders
+                states.append(s)
+                decide(k, observe(slice(k, k + 1), prev[None], s.encoders[None], s.tensions[None])[0])
+                st["k_done"] = k
+            return command(jc)
+
+        try:
+            states.append(plant.run(n_chunks, timing.chunk, on_chunk))
+            begin_cycle(K)
+        except (EpisodeTerminated, PlantFailure) as exc:
+            terminated, reason = True, str(exc)
+            last = max(st["k_done"], 0)  # cycles 0..last decided: truncate to the last complete transition
+        readings = Readings.stack(states, m)
+    meta = {"trajectory": traj.name, "controller": controller.kind, "true_gaps": list(true.enabled)}
+    return _episode(
+        readings, last, ref, cycle_ref, exe, act, cum, observe, reward_c, terminated, reason, meta
+    )
+
+
+def _episode(
+    readings: Readings,
+    last: int,
+    ref: Any,
+    cycle_ref: np.ndarray,
+    exe: np.ndarray,
+    act: np.ndarray,
+    cum: np.ndarray,
+    observe: Callable[..., np.ndarray],
+    reward_c: float,
+    terminated: bool,
+    reason: str,
+    meta: dict,
+) -> Episode:
+    """The episode's arrays from the readings at the cycle starts 0..r-1 (r <= K+1), truncated to ``last``
+    complete transitions; rows without a reading stay zero."""
+    r, K = len(readings), len(exe)
+    m = readings.encoders.shape[1]
+    t, p, enc, ten = np.zeros(K + 1), np.zeros((K + 1, 3)), np.zeros((K + 1, m)), np.zeros((K + 1, m))
+    pref, obs, rew = np.zeros((K + 1, 3)), np.zeros((K + 1, OBS_DIM)), np.zeros(K)
+    homing = np.zeros(K + 1, bool)
+    t[:r], p[:r], enc[:r], ten[:r] = readings.t, readings.pose[:, :3], readings.encoders, readings.tensions
+    pref[:r], homing[:r] = ref.pos[cycle_ref[:r], :3], ref.homing[cycle_ref[:r]]
+    if r:
+        obs[:r] = observe(slice(0, r), np.vstack([enc[:1], enc[: r - 1]]), enc[:r], ten[:r])
+        # eq. (10) in mm for the transitions k-1 -> k: -|p_k - p_ref,k| - c |1e3 exe_{k-1}|^2
+        err_mm = 1e3 * np.sqrt(np.sum((p[1:r] - pref[1:r]) ** 2, axis=1))
+        rew[: r - 1] = -err_mm - reward_c * np.sum((1e3 * exe[: r - 1]) ** 2, axis=1)
+    n = last
     return Episode(
-        t=rec["t"][: n + 1],
-        observations=rec["obs"][: n + 1],
-        actions_m=rec["act"][:n],
-        executed_m=rec["exe"][:n],
-        rewards=rec["rew"][:n],
-        p=rec["p"][: n + 1],
-        p_ref=rec["pref"][: n + 1],
-        p_cmd=rec["pcmd"][: n + 1],
-        act_cum=rec["cum"][: n + 1],
-        encoders=rec["enc"][: n + 1],
-        tensions=rec["ten"][: n + 1],
+        t=t[: n + 1],
+        observations=obs[: n + 1],
+        actions_m=act[:n],
+        executed_m=exe[:n],
+        rewards=rew[:n],
+        p=p[: n + 1],
+        p_ref=pref[: n + 1],
+        p_cmd=(pref + np.where(np.arange(K + 1)[:, None] < r, cum, 0.0))[: n + 1],
+        act_cum=np.where(np.arange(K + 1)[:, None] < r, cum, 0.0)[: n + 1],
+        encoders=enc[: n + 1],
+        tensions=ten[: n + 1],
         homing=homing[: n + 1],
         terminated=terminated,
         reason=reason,
-        meta={"trajectory": traj.name, "controller": controller.kind, "true_gaps": list(true.enabled)},
+        meta=meta,
     )

@@ -8,8 +8,13 @@ single-threaded, plant construction (static equilibrium, model build) included. 
 with process CPU time (less sensitive to other processes on the machine; ``load_average_1min`` is
 reported alongside).
 
-* ``rtf_elastic``: :func:`cdprl.rollout.rollout` (the fast path :meth:`ElasticPlant.run`: one solver call
-  per episode, Python only at chunk boundaries);
+* ``rtf_elastic``: :func:`cdprl.rollout.rollout`, open loop: every command known before the episode, so
+  one solver call (:meth:`ElasticPlant.run_schedule`) with Python at each chunk boundary only for the
+  plant's own feedback (drive integral, pulley excess: ~15 us) and the tensions recorded by Exudyn; the
+  path of every episode whose compensation does not read the state (open loop, tension form, the
+  behaviour policies of data collection);
+* ``rtf_elastic_online``: the same episode with the state read and the controller's bookkeeping at every
+  chunk (:meth:`ElasticPlant.run`, the path of a learned policy; same bits);
 * ``rtf_elastic_chunked``: the same episode through :class:`cdprl.sim.CdprEnv` with zero actions
   (:meth:`ElasticPlant.advance`: one ``SolveSteps`` call per chunk, what a gymnasium agent sees);
 * ``rtf_flexible``: :class:`cdprl.ancf.FlexiblePlant`, 4 ANCF elements per cable, same episode;
@@ -35,6 +40,7 @@ from cdprl.ancf import FlexiblePlant
 from cdprl.collect import plant_truth
 from cdprl.config import load_config
 from cdprl.control import Controller
+from cdprl.errors import CdprlError
 from cdprl.plant import ElasticPlant
 from cdprl.reality import GAPS, true_model
 from cdprl.robot import load_robot
@@ -76,6 +82,9 @@ def _speeds(cfg: dict, robot: Any, truth: Any, traj: Any, timing: Timing, sfx: s
         return rollout(robot, truth, traj, ol, None, timing, np.random.default_rng(0), **kw)
 
     w_el, ep_el = _best(episode, key="elastic" + sfx)
+    w_on, ep_on = _best(partial(episode, scheduled=False), key="elastic_online" + sfx)
+    if not np.array_equal(ep_on.p, ep_el.p):
+        raise CdprlError("bench plant: the scheduled and the step-by-step rollout differ")
 
     def chunked() -> np.ndarray:
         env = CdprEnv(cfg, "linear", timing=timing)
@@ -107,6 +116,7 @@ def _speeds(cfg: dict, robot: Any, truth: Any, traj: Any, timing: Timing, sfx: s
     out.update(
         {
             f"rtf_elastic{sfx}": sim_s / w_el,
+            f"rtf_elastic_online{sfx}": sim_s / w_on,
             f"rtf_elastic_chunked{sfx}": sim_s / w_ch,
             f"rtf_flexible{sfx}": sim_s / w_fl,
             f"us_per_step_elastic{sfx}": 1e6 * w_el / n_bare,
