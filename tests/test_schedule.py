@@ -12,8 +12,8 @@ import pytest
 from cdprl.behaviour import SimBehaviour
 from cdprl.config import load_config
 from cdprl.control import Controller
-from cdprl.drives import drive_update, pulley_excess
-from cdprl.kinematics import inverse_kinematics
+from cdprl.drives import drive_update
+from cdprl.kinematics import inverse_kinematics, rotation_matrix
 from cdprl.plant import ElasticPlant, PlantFailure, PlantState, Readings
 from cdprl.reality import true_model
 from cdprl.robot import load_robot
@@ -26,6 +26,7 @@ from cdprl.rollout import (
     first_violation,
     rollout,
 )
+from cdprl.statics import cable_paths
 from cdprl.trajectory import trajectory_sets
 
 FIELDS = [
@@ -142,10 +143,10 @@ def test_chunk_boundaries_once_per_chunk_when_steps_are_retried(robot, sets):
     counts, steps = [], []
 
     class Counting(ElasticPlant):
-        def _drive_update(self, *args):
+        def _set_drive(self, bad):  # both paths hand each boundary's drive parameters over here
             counts[-1].append(self.t)
             steps.append(self.solver.it.currentStepSize)
-            super()._drive_update(*args)
+            super()._set_drive(bad)
 
     for scheduled in (False, True):
         counts.append([])
@@ -219,34 +220,38 @@ def _array_update(t, e_t, dur, last, kp, k_vel, t_int, ff, target, u, excess, st
 
 
 @pytest.mark.parametrize("ff", [True, False])
-def test_drive_update_matches_the_array_formulas(ff):
+def test_drive_update_matches_the_array_formulas(robot, ff):
+    """The compiled boundary update against the module doc's formulas in numpy, with the pulley excess from
+    statics.cable_paths (an independent implementation of the geometry)."""
+    tm = true_model(robot)
     rng = np.random.default_rng(11)
-    m = 8
+    m = robot.n_cables
+    geom = np.stack([tm.platform_anchors, tm.base_anchors, np.asarray(tm.pulley_axes, float)])
+    kp, k_vel, t_int, r = 40.0, 2e4, 0.05, tm.pulley_radius
     for t in (0.0, 0.37):
         st = rng.normal(size=(8, m))
-        target, u, excess = rng.normal(size=m), rng.normal(size=m), rng.uniform(0.0, 0.01, m)
-        d = rng.normal(size=(m, 3))
-        d[:, 2] += 3.0  # platform points away from the swivel axes
-        axes = np.tile([0.0, 0.0, 1.0], (m, 1))
-        pulley_excess(d, axes, 0.05, excess)
-        kp, k_vel, t_int = 40.0, 2e4, 0.05
+        target, u = rng.normal(size=m), rng.normal(size=m)
+        pos = robot.home[:3] + rng.uniform(-0.5, 0.5, 3)
+        R = rotation_matrix(rng.uniform(-0.05, 0.05, 3))
+        pts = pos + tm.platform_anchors @ R.T
+        lengths, _ = cable_paths(tm.base_anchors, pts, r, tm.pulley_axes)
+        excess = lengths - np.linalg.norm(pts - tm.base_anchors, axis=1)
         want_k, want_f, want_state = _array_update(
             t, 0.36, 0.01, 0.02, kp, k_vel, t_int, ff, target, u, excess, st
         )
+        scal = np.array([t, 0.36, 0.01, 0.02, r, float(ff), kp, k_vel / t_int, kp * k_vel, k_vel])
         state, k_col, force, scratch = st.copy(), np.empty(m), np.empty(m), np.empty(m)
-        gains = np.array([kp, k_vel / t_int, kp * k_vel, k_vel])
-        code = drive_update(
-            t, 0.36, 0.01, 0.02, gains, ff, target, u, d, axes, 0.05, state, scratch, k_col, force
-        )
-        assert code == -1
-        np.testing.assert_allclose(k_col, want_k, rtol=1e-13)
-        np.testing.assert_allclose(force, want_f, rtol=1e-13)
-        np.testing.assert_allclose(state, want_state, rtol=1e-13, atol=1e-300)
-    d[3] = [0.0, 0.0, 1.0]  # on the swivel axis: the geometry is undefined, the kernel says which cable
-    assert (
-        drive_update(0.1, 0.0, 0.01, 0.01, gains, ff, target, u, d, axes, 0.05, state, scratch, k_col, force)
-        == 3
-    )
+        assert drive_update(scal, target, u, pos, R, geom, state, scratch, k_col, force) == -1
+        np.testing.assert_allclose(scratch, excess, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(k_col, want_k, rtol=1e-9)  # excess differs from cable_paths' at 1e-16 m
+        np.testing.assert_allclose(force, want_f, rtol=1e-9)
+        np.testing.assert_allclose(state, want_state, rtol=1e-9, atol=1e-12)
+        assert scal[1] == t and scal[3] == 0.01  # E's line and the previous chunk advanced
+    # a platform point on a swivel axis: undefined geometry, the kernel names the cable, changes nothing
+    on_axis = tm.base_anchors[3] + 0.5 * np.asarray(tm.pulley_axes[3]) - tm.platform_anchors[3]
+    before = state.copy()
+    assert drive_update(scal, target, u, on_axis, np.eye(3), geom, state, scratch, k_col, force) == 3
+    assert np.array_equal(state, before)
 
 
 def test_first_violation_is_where_check_guards_trips(robot):

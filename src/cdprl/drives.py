@@ -1,12 +1,14 @@
-"""Compiled chunk-boundary math of the elastic plant: the pulleys' excess path and the drives' update.
+"""Compiled chunk-boundary math of the elastic plant: platform frame, pulley excess, the drives' update.
 
 These run at every control chunk from the solver's pre-step hook (600-3000 times per episode), where the
-Python interpreter, not the arithmetic, is the cost: the same update on 8-element numpy arrays takes
-~30 us (about one microsecond per array operation) and in scalar Python ~30 us, compiled ~1 us.  The
-functions are plain loops in the order of the array formulas in :mod:`cdprl.plant` (no fast-math, so
-the same IEEE operations in the same order); numba compiles them once and caches the machine code in
-``__pycache__``.
+Python interpreter, not the arithmetic, is the cost: on 8-element numpy arrays each operation takes about a
+microsecond, and the ~40 of one boundary ~40 us; compiled, the whole boundary is one call of ~3 us.
+Plain loops, no fast-math (IEEE operations in the written order); numba compiles them once and caches
+the machine code in ``__pycache__`` (a new process loads it in ~0.4 s).
 
+``scal`` (float64, indices below): the plant's per-chunk scalars, updated in place by
+:func:`drive_update`.  ``geom`` (3, m, 3): platform anchors (platform frame), base anchors (pulley
+centres) and unit swivel axes [m].  ``state`` (8, m): the drives' rows, see :func:`drive_update`.
 Units: metres, seconds, newtons.
 """
 
@@ -17,22 +19,52 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["drive_update", "euler_rows", "pulley_excess", "winch_lengths"]
+__all__ = [
+    "SCALARS",
+    "boundary_from_node",
+    "drive_update",
+    "euler_rows",
+    "platform_frame",
+    "pulley_excess",
+    "winch_lengths",
+]
+
+# scal: now [s], start of E's current line [s], the chunk starting now [s], the previous chunk [s],
+# pulley radius [m] (0: no pulleys), velocity feed-forward (1/0), K_v [1/s], K_vel / T_i [N/m],
+# K_v K_vel [N/m], K_vel [N s/m]
+T, E_T, DURATION, LAST, RADIUS, FF, KP, GAIN, K, KV = range(10)
+SCALARS = 10
 
 
 @njit(cache=True)
-def pulley_excess(d: np.ndarray, axes: np.ndarray, radius: float, out: np.ndarray) -> int:
-    """Excess path length over the swivelling pulleys [m] into ``out`` (m,); returns -1, or the index of a
-    cable whose platform point lies within a pulley radius of its swivel axis (geometry undefined).
+def platform_frame(
+    p_node: np.ndarray, rot9: np.ndarray, com: np.ndarray, pos: np.ndarray, R: np.ndarray
+) -> None:
+    """Platform frame from the body node at the COM: R (3, 3) from the node's row-major ``rot9`` (9,) and
+    the reference point pos = p_node - R com [m] (3,), into ``pos`` and ``R``."""
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = rot9[3 * i + j]
+    for i in range(3):
+        pos[i] = p_node[i] - (R[i, 0] * com[0] + R[i, 1] * com[1] + R[i, 2] * com[2])
 
-    ``d`` (m, 3): platform anchor minus base anchor (pulley centre) [m]; ``axes`` (m, 3): unit swivel axes.
+
+@njit(cache=True)
+def pulley_excess(pos: np.ndarray, R: np.ndarray, geom: np.ndarray, radius: float, out: np.ndarray) -> int:
+    """Excess path length over the swivelling pulleys [m] into ``out`` (m,) for the platform at ``pos`` (3,)
+    [m] with rotation ``R`` (3, 3); returns -1, or the index of a cable whose platform point lies within a
+    pulley radius of its swivel axis (geometry undefined).
+
     The path of :func:`cdprl.statics.cable_paths`: wrap ``radius * angle`` plus the tangent, minus the
-    straight span, for one pose.
+    straight span from the pulley centre to the platform point.
     """
     two_pi = 2.0 * math.pi
-    for i in range(d.shape[0]):
-        dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
-        wx, wy, wz = axes[i, 0], axes[i, 1], axes[i, 2]
+    for i in range(out.shape[0]):
+        a = geom[0, i]
+        dx = pos[0] + (R[0, 0] * a[0] + R[0, 1] * a[1] + R[0, 2] * a[2]) - geom[1, i, 0]
+        dy = pos[1] + (R[1, 0] * a[0] + R[1, 1] * a[1] + R[1, 2] * a[2]) - geom[1, i, 1]
+        dz = pos[2] + (R[2, 0] * a[0] + R[2, 1] * a[1] + R[2, 2] * a[2]) - geom[1, i, 2]
+        wx, wy, wz = geom[2, i, 0], geom[2, i, 1], geom[2, i, 2]
         z = dx * wx + dy * wy + dz * wz  # along the swivel axis
         hx, hy, hz = dx - z * wx, dy - z * wy, dz - z * wz
         x = math.sqrt(hx * hx + hy * hy + hz * hz) - radius  # from the pulley centre, in its plane
@@ -59,44 +91,38 @@ def winch_lengths(q: np.ndarray, idx: np.ndarray, state: np.ndarray, et: float, 
 
 @njit(cache=True)
 def drive_update(
-    t: float,
-    e_t: float,
-    duration: float,
-    last_chunk: float,
-    gains: np.ndarray,
-    feed_forward: bool,
+    scal: np.ndarray,
     target: np.ndarray,
     u: np.ndarray,
-    d: np.ndarray,
-    axes: np.ndarray,
-    radius: float,
+    pos: np.ndarray,
+    R: np.ndarray,
+    geom: np.ndarray,
     state: np.ndarray,
     excess: np.ndarray,
     k_col: np.ndarray,
     force: np.ndarray,
 ) -> int:
     """One chunk boundary of the drives (:mod:`cdprl.plant` module doc), in place; returns
-    :func:`pulley_excess`'s code (-1: fine).
+    :func:`pulley_excess`'s code (-1: fine; nothing is updated otherwise).
 
     Args:
-        t: now [s]; e_t: when the previous chunk (E's current line) started [s]; duration: the chunk
-            starting now [s]; last_chunk: the previous chunk [s].
-        gains: (K_v [1/s], K_vel / T_i [N/m], K_v K_vel [N/m], K_vel [N s/m]).
-        feed_forward: the position loop feeds the command's velocity forward (no ``servo_lag``).
+        scal: the plant's scalars (module doc); E's line start and the previous chunk are advanced.
         target: (m,) paid-out lengths the drives reach at the chunk's end [m]; u: (m,) winches now [m].
-        d, axes, radius: the pulley geometry now for :func:`pulley_excess` (``radius`` 0: no pulleys).
+        pos, R: the platform frame now (pulley excess; unused without pulleys).
         state: (8, m) rows: command c, previous command, previous winch u [m], velocity-loop integral [N],
             E at the chunk start [m], E's slope [m/s], previous measured excess since the start [m] (all
             updated for the new chunk), excess at the start e0 [m] (constant).
         excess: (m,) scratch for the measured excess [m].
         k_col, force: (m,) outputs: the ODE2 stiffness column of the clock coordinate and force vector.
     """
+    t, e_t, duration, last_chunk = scal[T], scal[E_T], scal[DURATION], scal[LAST]
+    radius, feed_forward = scal[RADIUS], scal[FF] != 0.0
+    kp, gain, k, kv = scal[KP], scal[GAIN], scal[K], scal[KV]
     pulley = radius > 0.0
     if pulley:
-        bad = pulley_excess(d, axes, radius, excess)
+        bad = pulley_excess(pos, R, geom, radius, excess)
         if bad >= 0:
             return bad
-    kp, gain, k, kv = gains[0], gains[1], gains[2], gains[3]
     c, c_prev, u_prev, hold = state[0], state[1], state[2], state[3]
     e_start, slope, e_prev, e0 = state[4], state[5], state[6], state[7]
     et = t - e_t
@@ -124,7 +150,33 @@ def drive_update(
         feed = rate if feed_forward else -sl  # velocity loop: K_vel (q' - feed)
         force[i] = k * (ci - es - rate * t) + hold[i] + kv * feed
         c_prev[i], u_prev[i], c[i] = ci, ui, target[i]
+    scal[E_T], scal[LAST] = t, duration
     return -1
+
+
+@njit(cache=True)
+def boundary_from_node(
+    scal: np.ndarray,
+    target: np.ndarray,
+    q: np.ndarray,
+    idx: np.ndarray,
+    p_node: np.ndarray,
+    rot9: np.ndarray,
+    com: np.ndarray,
+    geom: np.ndarray,
+    state: np.ndarray,
+    excess: np.ndarray,
+    k_col: np.ndarray,
+    force: np.ndarray,
+    pos: np.ndarray,
+    R: np.ndarray,
+    u: np.ndarray,
+) -> int:
+    """:func:`drive_update` from the raw solver state (ODE2 coordinates ``q``, winch indices ``idx``, body
+    node position and rotation): the frame and the winches it reads are left in ``pos``, ``R``, ``u``."""
+    platform_frame(p_node, rot9, com, pos, R)
+    winch_lengths(q, idx, state, scal[T] - scal[E_T], u)
+    return drive_update(scal, target, u, pos, R, geom, state, excess, k_col, force)
 
 
 @njit(cache=True)

@@ -62,7 +62,8 @@ from exudyn.itemInterface import (
 )
 from exudyn.rigidBodyUtilities import RigidBodyInertia
 
-from cdprl.drives import drive_update, euler_rows, pulley_excess, winch_lengths
+from cdprl import drives
+from cdprl.drives import boundary_from_node, drive_update, euler_rows, platform_frame, pulley_excess
 from cdprl.errors import CdprlError
 from cdprl.kinematics import inverse_kinematics, rotation_matrix
 from cdprl.reality import TrueModel
@@ -174,7 +175,11 @@ class ElasticPlant:
     ) -> None:
         self.robot, self.true, self.dt, self.rng = robot, true, float(dt), rng
         self._pulley = true.pulley_radius > 0.0  # swivelling pulleys modelled (reality gap)
-        self._axes_arr = np.ascontiguousarray(true.pulley_axes, dtype=float)  # (m, 3) unit swivel axes
+        # platform anchors, base anchors (pulley centres), swivel axes (cdprl.drives)
+        self._geom = np.ascontiguousarray(
+            np.stack([true.platform_anchors, true.base_anchors, np.asarray(true.pulley_axes, float)]),
+            dtype=float,
+        )
         m = robot.n_cables
         servo = robot.winch["servo"]
         self.k_pos = float(servo["position_gain"])  # 1/s
@@ -227,10 +232,9 @@ class ElasticPlant:
     def _pulley_excess(self, pos: np.ndarray, R: np.ndarray) -> np.ndarray:
         """Excess path length over the pulleys [m] (m,) for platform position (3,) and rotation (3, 3)
         (the geometry of :func:`cdprl.statics.cable_paths` for one pose, compiled: :mod:`cdprl.drives`)."""
-        tm = self.true
-        d = pos + tm.platform_anchors @ R.T - tm.base_anchors
-        out = np.empty(len(d))
-        if pulley_excess(d, self._axes_arr, tm.pulley_radius, out) >= 0:
+        out = np.empty(self.robot.n_cables)
+        pos, R = np.ascontiguousarray(pos, dtype=float), np.ascontiguousarray(R, dtype=float)
+        if pulley_excess(pos, R, self._geom, self.true.pulley_radius, out) >= 0:
             raise CdprlError("pulley: platform point lies within a pulley radius of a swivel axis")
         return out
 
@@ -313,14 +317,14 @@ class ElasticPlant:
         self._ds[0:3] = u0
         self._ds[3] = -f0
         self._e0 = self._ds[7]
-        self._e_t = 0.0  # when E's current line starts [s]
         if self._pulley:
             self._e0[:] = self._pulley_excess(pose0[:3], rotation_matrix(pose0[3:6]))
         self._excess = np.zeros(m)  # scratch: the measured pulley excess [m]
-        self._no_pulley = np.zeros((m, 3))  # d when no pulleys are modelled
-        self._gains = np.array(
-            [self.k_pos, self.k_vel / self.t_int, self.k_pos * self.k_vel, self.k_vel], dtype=float
-        )
+        self._no_frame = np.eye(3)  # R when no pulleys are modelled (unused by the update)
+        sc = self._scal = np.zeros(drives.SCALARS)  # per-chunk scalars of the boundary update (cdprl.drives)
+        sc[drives.RADIUS], sc[drives.FF] = tm.pulley_radius if self._pulley else 0.0, float(not tm.servo_lag)
+        sc[drives.KP], sc[drives.GAIN] = self.k_pos, self.k_vel / self.t_int
+        sc[drives.K], sc[drives.KV] = self.k_pos * self.k_vel, self.k_vel
         self._k_col, self._f_col = self._K[:m, m], self._force[:m]  # views the drive update writes into
         self.o_drive = mbs.AddObject(
             ObjectGenericODE2(
@@ -416,39 +420,26 @@ class ElasticPlant:
     ) -> None:
         """The drives' chunk boundary (module doc; :func:`cdprl.drives.drive_update`) for paid-out targets
         (m,) [m] at the chunk's end, the winches ``u`` (m,) [m] now and the platform frame (pulleys)."""
-        tm = self.true
-        d, radius = self._no_pulley, 0.0
-        if frame is not None:
-            pos, R = frame
-            d, radius = pos + tm.platform_anchors @ R.T - tm.base_anchors, tm.pulley_radius
+        pos, R = frame if frame is not None else (self._com, self._no_frame)
+        self._scal[drives.T], self._scal[drives.DURATION] = self.t, duration
         bad = drive_update(
-            self.t,
-            self._e_t,
-            duration,
-            self._last_chunk,
-            self._gains,
-            not tm.servo_lag,
-            target,
-            u,
-            d,
-            self._axes_arr,
-            radius,
-            self._ds,
-            self._excess,
-            self._k_col,
-            self._f_col,
+            self._scal, target, u, pos, R, self._geom, self._ds, self._excess, self._k_col, self._f_col
         )
+        self._set_drive(bad)
+
+    def _set_drive(self, bad: int) -> None:
+        """Hand the updated drive parameters to Exudyn (2 calls); raise for an undefined pulley geometry."""
         if bad >= 0:
-            raise CdprlError("pulley: platform point lies within a pulley radius of a swivel axis")
-        self._e_t = self.t
+            raise CdprlError(
+                f"pulley: platform point of cable {bad + 1} lies within a pulley radius of its axis"
+            )
         set_parameter = self.mbs.SetObjectParameter
         set_parameter(self.o_drive, "stiffnessMatrix", self._K)
         set_parameter(self.o_drive, "forceVector", self._force)
-        self._last_chunk = duration
 
     def _excess_at(self, t: float) -> np.ndarray:
         """Pulley excess since the start E(t) (m,) [m] on the current chunk's line (module doc)."""
-        return self._ds[4] + self._ds[5] * (t - self._e_t)
+        return self._ds[4] + self._ds[5] * (t - self._scal[drives.E_T])
 
     def _steps(self, duration: float) -> int:
         n = int(round(duration / self.dt))
@@ -602,8 +593,16 @@ class ElasticPlant:
             np.zeros((rows, m)),
         )
         done = [0]  # readings taken at boundaries
-        mbs, node, com, pulley, ds = self.mbs, self.n_body, self._com, self._pulley, self._ds
-        get_q, get, idx = mbs.systemData.GetODE2Coordinates, mbs.GetNodeOutput, self._i_winch
+        mbs, node, com, sc, geom, ds = self.mbs, self.n_body, self._com, self._scal, self._geom, self._ds
+        get_q, get, idx, excess, k_col, f_col = (
+            mbs.systemData.GetODE2Coordinates,
+            mbs.GetNodeOutput,
+            self._i_winch,
+            self._excess,
+            self._k_col,
+            self._f_col,
+        )
+        scratch = np.zeros(3), np.zeros((3, 3)), np.zeros(m)
         boundary = self._boundaries(0.0, chunk, n)
         self._error = None
 
@@ -612,18 +611,18 @@ class ElasticPlant:
                 k = boundary(t)
                 if k < 0:
                     return True
-                self.t = tk = round(k * chunk, 12)
-                i, record = divmod(k, every)[0], k % every == 0
-                u = u_r[i] if record else np.empty(m)
-                winch_lengths(get_q(), idx, ds, tk - self._e_t, u)  # as _winch()
-                frame = None
-                if record or pulley:
-                    R = np.asarray(get(node, _ROTATION)).reshape(3, 3)
-                    frame = np.asarray(get(node, _POSITION)) - R @ com, R  # as _frame()
-                if record:
-                    t_r[i], pos_r[i], rot_r[i] = tk, frame[0], R
+                self.t = sc[drives.T] = round(k * chunk, 12)
+                sc[drives.DURATION] = chunk
+                i, sub = divmod(k, every)
+                pos, R, u = (pos_r[i], rot_r[i], u_r[i]) if sub == 0 else scratch
+                bad = boundary_from_node(
+                    sc, targets[k], get_q(), idx, get(node, _POSITION), get(node, _ROTATION), com, geom, ds,
+                    excess, k_col, f_col, pos, R, u,
+                )  # fmt: skip
+                if sub == 0:
+                    t_r[i] = self.t
                     done[0] = i + 1
-                self._drive_update(targets[k], chunk, u, frame if pulley else None)
+                self._set_drive(bad)
             except BaseException as exc:
                 self._error = exc
                 return False
@@ -663,8 +662,9 @@ class ElasticPlant:
     def _frame(self) -> tuple[np.ndarray, np.ndarray]:
         """Platform position (3,) [m] (its reference point, not the COM node) and rotation matrix (3, 3)."""
         mbs, n = self.mbs, self.n_body
-        R = np.asarray(mbs.GetNodeOutput(n, _ROTATION)).reshape(3, 3)
-        return np.asarray(mbs.GetNodeOutput(n, _POSITION)) - R @ self._com, R
+        pos, R = np.empty(3), np.empty((3, 3))
+        platform_frame(mbs.GetNodeOutput(n, _POSITION), mbs.GetNodeOutput(n, _ROTATION), self._com, pos, R)
+        return pos, R
 
     def _pose(self) -> np.ndarray:
         pos, R = self._frame()

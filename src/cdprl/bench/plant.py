@@ -3,8 +3,9 @@
 Config: config/config.yaml (robot, reality gap on).  Episode: the test line (5 s move + 1 s hold) open loop,
 10 ms command chunks (= action cycle), at the two integration steps the paper's simulation uses: 10 ms
 (linear datasets, the headline keys) and 2 ms (circular datasets and the PLC cycle, keys ``*_2ms``).
-RTF = simulated s per wall s (higher is faster), best of ``REPEATS`` runs, one process, Exudyn
-single-threaded, plant construction (static equilibrium, model build) included.  ``cpu_rtf_*``: the same
+RTF = simulated s per wall s (higher is faster), best of ``REPEATS`` runs after one untimed episode (the
+process's one-time numba load), one process, Exudyn single-threaded, plant construction (static
+equilibrium, model build) included.  ``cpu_rtf_*``: the same
 with process CPU time (less sensitive to other processes on the machine; ``load_average_1min`` is
 reported alongside).
 
@@ -22,6 +23,8 @@ reported alongside).
   loop (the ceiling for this model and these solver settings); ``rtf_bare_solver_ramp``: the same with all
   commands ramping by ``BARE_RAMP_M`` over the episode (a moving platform needs more Newton iterations
   per step);
+* ``elastic_over_bare_ramp``: ``rtf_elastic / rtf_bare_solver_ramp`` (same run: the share of the solver's
+  own speed an episode keeps);
 * ``*_end_error_mm``: |p - p_ref| at the test line's end (after the hold), open loop / tension form;
 * ``gap_table``: open-loop end error with each reality gap switched off alone (``none``: all gaps on,
   ``all``: the nominal plant).
@@ -81,6 +84,7 @@ def _speeds(cfg: dict, robot: Any, truth: Any, traj: Any, timing: Timing, sfx: s
     def episode(**kw: Any) -> Any:
         return rollout(robot, truth, traj, ol, None, timing, np.random.default_rng(0), **kw)
 
+    episode()  # untimed: numba loads the compiled chunk-boundary code once per process (~0.4 s)
     w_el, ep_el = _best(episode, key="elastic" + sfx)
     w_on, ep_on = _best(partial(episode, scheduled=False), key="elastic_online" + sfx)
     if not np.array_equal(ep_on.p, ep_el.p):
@@ -117,6 +121,8 @@ def _speeds(cfg: dict, robot: Any, truth: Any, traj: Any, timing: Timing, sfx: s
         {
             f"rtf_elastic{sfx}": sim_s / w_el,
             f"rtf_elastic_online{sfx}": sim_s / w_on,
+            # the share of the solver's own speed the episode keeps (the rest: Python, construction)
+            f"elastic_over_bare_ramp{sfx}": sim_s / w_el / out[f"rtf_bare_solver_ramp{sfx}"],
             f"rtf_elastic_chunked{sfx}": sim_s / w_ch,
             f"rtf_flexible{sfx}": sim_s / w_fl,
             f"us_per_step_elastic{sfx}": 1e6 * w_el / n_bare,
