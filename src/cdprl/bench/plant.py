@@ -3,9 +3,9 @@
 Config: config/config.yaml (robot, reality gap on).  Episode: the test line (5 s move + 1 s hold) open loop,
 10 ms command chunks (= action cycle), at the two integration steps the paper's simulation uses: 10 ms
 (linear datasets, the headline keys) and 2 ms (circular datasets and the PLC cycle, keys ``*_2ms``).
-RTF = simulated s per wall s (higher is faster), best of ``REPEATS`` runs after one untimed episode (the
-process's one-time numba load), one process, Exudyn single-threaded, plant construction (static
-equilibrium, model build) included.  ``cpu_rtf_*``: the same
+RTF = simulated s per wall s (higher is faster), best of ``REPEATS`` runs after one untimed episode
+(first-use costs), one process, Exudyn single-threaded, plant construction (static equilibrium, model
+build) included.  ``cpu_rtf_*``: the same
 with process CPU time (less sensitive to other processes on the machine; ``load_average_1min`` is
 reported alongside).
 
@@ -84,7 +84,7 @@ def _speeds(cfg: dict, robot: Any, truth: Any, traj: Any, timing: Timing, sfx: s
     def episode(**kw: Any) -> Any:
         return rollout(robot, truth, traj, ol, None, timing, np.random.default_rng(0), **kw)
 
-    episode()  # untimed: numba loads the compiled chunk-boundary code once per process (~0.4 s)
+    episode()  # untimed: first-use costs (lazy imports, allocations)
     w_el, ep_el = _best(episode, key="elastic" + sfx)
     w_on, ep_on = _best(partial(episode, scheduled=False), key="elastic_online" + sfx)
     if not np.array_equal(ep_on.p, ep_el.p):
