@@ -47,8 +47,10 @@ def sample_truncated(
     a, b = (lo - mid) / sigma, (hi - mid) / sigma  # symmetric, |a| = 1 / sigma_frac: no tail cancellation
     pa, pb = (0.5 * math.erfc(-x / math.sqrt(2.0)) for x in (a, b))
     inv = _STANDARD_NORMAL.inv_cdf
-    z = np.array([inv(p) for p in (pa + u * (pb - pa)).ravel().tolist()]).reshape(np.shape(u))
-    return np.clip(mid + sigma * z, lo, hi)
+    # scalar math (one to three draws per action cycle: numpy's per-call cost would dominate), the same
+    # IEEE operations as the array form mid + sigma * inv(pa + u (pb - pa)) clipped to [lo, hi]
+    x = [min(max(mid + sigma * inv(pa + v * (pb - pa)), lo), hi) for v in u.ravel().tolist()]
+    return np.array(x).reshape(np.shape(u))
 
 
 @dataclass

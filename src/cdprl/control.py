@@ -78,3 +78,8 @@ class OpenLoopPath:
             return self.lengths[j]
         d = self.vectors[j] - comp
         return np.sqrt(np.sum(d * d, axis=1))
+
+    def commands_batch(self, j: np.ndarray, comp: np.ndarray) -> np.ndarray:
+        """:meth:`commands` for samples ``j`` (n,) with compensations ``comp`` (n, 3) [m]: (n, m) [m]."""
+        d = self.vectors[j] - comp[:, None, :]
+        return np.sqrt(np.sum(d * d, axis=-1))

@@ -231,7 +231,7 @@ def rollout(
                 "dx_ref": ref.pos[j1] - ref.pos[j0],
                 "homing": bool(ref.homing[j1]),
             }
-            a = np.clip(np.asarray(policy(obs, info), float), -action_bound, action_bound)
+            a = np.minimum(np.maximum(np.asarray(policy(obs, info), float), -action_bound), action_bound)
         pending.append(a)
         act[k] = a
 
@@ -250,8 +250,8 @@ def rollout(
             noise = None if noise is None else noise[::n_sub]
             j_end = np.minimum(np.arange(1, n_chunks + 1), n_ref - 1)
             cmds = fixed_cmds[1 : n_chunks + 1] if fixed_cmds is not None else path.lengths[j_end]
-        else:
-            cmds, draws = np.empty((n_chunks, m)), []
+        else:  # compensation from the reference: the cycles in order (noise and policy share the rng)
+            comp, draws = np.empty((n_chunks, 3)), []
             for jc in range(n_chunks):
                 k, sub = divmod(jc, n_sub)
                 z = plant._tension_noise()  # drawn by every reading (kept at cycle starts)
@@ -259,10 +259,11 @@ def rollout(
                     draws.append(z)
                     begin_cycle(k)
                     decide(k, None)
-                cmds[jc] = command(jc)
+                comp[jc] = st["cum"] + (sub + 1) / n_sub * st["exe"]  # as command()
             begin_cycle(K)
             draws.append(plant._tension_noise())
             noise = None if draws[0] is None else np.array(draws)
+            cmds = path.commands_batch(np.minimum(np.arange(1, n_chunks + 1), n_ref - 1), comp)
         readings, failure = plant.run_schedule(cmds, timing.chunk, n_sub, noise)
         k_bad = first_violation(robot, readings, guards, min(len(readings), K))
         if k_bad is not None:
