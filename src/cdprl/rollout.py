@@ -268,8 +268,9 @@ def rollout(
         k_bad = first_violation(robot, readings, guards, min(len(readings), K))
         if k_bad is not None:
             terminated, last = True, max(k_bad - 1, 0)
-            try:
+            try:  # the reason, worded as the step-by-step path words it
                 check_guards(robot, readings.state(k_bad), guards)
+                raise CdprlError(f"rollout: first_violation and check_guards disagree at cycle {k_bad}")
             except EpisodeTerminated as exc:
                 reason = str(exc)
             readings = readings.head(k_bad)
