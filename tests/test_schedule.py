@@ -9,6 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from cdprl.ancf import FlexiblePlant
 from cdprl.behaviour import SimBehaviour
 from cdprl.config import load_config
 from cdprl.control import Controller
@@ -134,6 +135,17 @@ def test_scheduled_needs_a_reference_policy(robot, sets):
             np.random.default_rng(0),
             scheduled=True,
         )
+
+
+def test_run_schedule_needs_a_fresh_schedulable_plant(robot):
+    cmd = inverse_kinematics(robot, robot.home)
+    plant = ElasticPlant(robot, true_model(robot), 0.01, cmd, np.random.default_rng(0))
+    plant.advance(cmd, 0.01)
+    with pytest.raises(Exception, match="fresh plant"):
+        plant.run_schedule(np.tile(cmd, (3, 1)), 0.01, 1, None)
+    flexible = FlexiblePlant(robot, true_model(robot), 0.01, cmd, np.random.default_rng(0), n_elements=1)
+    with pytest.raises(Exception, match="not available for FlexiblePlant"):
+        flexible.run_schedule(np.tile(cmd, (3, 1)), 0.01, 1, None)
 
 
 def test_chunk_boundaries_once_per_chunk_when_steps_are_retried(robot, sets):

@@ -581,6 +581,8 @@ class ElasticPlant:
         the solver failure that ended the run early, else None (the readings up to it stay valid).
         Needs a fresh plant (t = 0).
         """
+        if not self.schedulable:
+            raise CdprlError(f"run_schedule: not available for {type(self).__name__} (step by step: run)")
         if self.t != 0.0:
             raise CdprlError(f"run_schedule: needs a fresh plant (t = 0), not t = {self.t} s")
         spc, n, m = self._steps(chunk), len(commands), self.m
