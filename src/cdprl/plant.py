@@ -57,7 +57,6 @@ from exudyn.itemInterface import (
     ObjectConnectorReevingSystemSprings,
     ObjectGenericODE2,
     ObjectGround,
-    ObjectMass1D,
     SensorObject,
 )
 from exudyn.rigidBodyUtilities import RigidBodyInertia
@@ -127,21 +126,6 @@ class Readings:
             np.array([s.true_tensions for s in states]),
             np.array([s.winch for s in states]),
         )
-
-
-def _coordinate(mbs, initial: float, mass: float, velocity: float = 0.0) -> tuple[int, int]:
-    """A 1-D coordinate (node with a point mass [kg], starting at ``initial`` m with ``velocity`` m/s) and
-    its marker."""
-    node = mbs.AddNode(
-        NodeGenericODE2(
-            referenceCoordinates=[0.0],
-            initialCoordinates=[initial],
-            initialCoordinates_t=[velocity],
-            numberOfODE2Coordinates=1,
-        )
-    )
-    mbs.AddObject(ObjectMass1D(nodeNumber=node, mass=mass))
-    return node, mbs.AddMarker(MarkerNodeCoordinate(nodeNumber=node, coordinate=0))
 
 
 def euler_xyz_from_matrix(R: np.ndarray) -> np.ndarray:
