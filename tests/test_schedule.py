@@ -4,6 +4,7 @@ boundaries under Exudyn's step retries; the vectorised guards."""
 
 from __future__ import annotations
 
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -24,7 +25,7 @@ from cdprl.rollout import (
     ReferencePolicy,
     Timing,
     check_guards,
-    first_violation,
+    guard_violation,
     rollout,
 )
 from cdprl.statics import cable_paths
@@ -266,33 +267,36 @@ def test_drive_update_matches_the_array_formulas(robot, ff):
     assert np.array_equal(state, before)
 
 
-def test_first_violation_is_where_check_guards_trips(robot):
+def test_guard_violation_finds_the_planted_violation_and_names_it(robot):
+    """Random in-range states with one violation planted at a random cycle: found there, worded as the
+    step-by-step check words it; the first of two violations wins; none planted, none found."""
     rng = np.random.default_rng(2)
     guards = Guards()
     n, m = 200, robot.n_cables
     for trial in range(20):
         f = rng.uniform(50.0, robot.f_max, (n, m))
-        pose = np.zeros((n, 6))
-        pose[:, :3] = rng.uniform(robot.workspace_lower[:3], robot.workspace_upper[:3], (n, 3))
-        k = int(rng.integers(0, n))
+        pos = rng.uniform(robot.workspace_lower[:3], robot.workspace_upper[:3], (n, 3))
+        t = np.arange(n) * 0.01
+        k = int(rng.integers(0, n - 1))
         kind = trial % 4
         if kind == 0:
-            f[k, 3] = 0.5  # slack
+            f[k, 3] = 0.5
+            want = f"slack cable 4 at t = {t[k]:.3f} s"
         elif kind == 1:
-            f[k, 5] = 1.6 * robot.f_max  # over-tension
+            f[k, 5] = 1.6 * robot.f_max
+            want = f"over-tension on cable 6 ({1.6 * robot.f_max:.0f} N) at t = {t[k]:.3f} s"
         elif kind == 2:
-            pose[k, 0] = robot.workspace_upper[0] + 0.2  # out of the box
-        readings = Readings(np.arange(n) * 0.01, pose, f, f, f, f)
-        got = first_violation(robot, readings, guards, n)
-        tripped = None
-        for i in range(n):
-            try:
-                check_guards(robot, readings.state(i), guards)
-            except EpisodeTerminated:
-                tripped = i
-                break
-        assert got == tripped
-        assert (got is None) == (kind == 3)
+            pos[k, 0] = robot.workspace_upper[0] + 0.2
+            want = f"left the workspace at t = {t[k]:.3f} s"
+        if kind < 3:
+            f[k + 1, 0] = 0.0  # a later violation does not count
+        hit = guard_violation(robot, t, pos, f, guards)
+        assert hit == (None if kind == 3 else (k, want))
+        if kind < 3:
+            pose = np.concatenate([pos[k], np.zeros(3)])
+            with pytest.raises(EpisodeTerminated, match=re.escape(want)):
+                check_guards(robot, PlantState(t[k], pose, f[k], f[k], f[k], f[k]), guards)
+    assert guard_violation(robot, np.zeros(0), np.zeros((0, 3)), np.zeros((0, m)), guards) is None
 
 
 def test_readings_stack_head_and_state_round_trip():

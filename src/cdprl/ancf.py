@@ -97,6 +97,7 @@ class FlexiblePlant(ElasticPlant):
         self.n_winch, self.n_cmd = [], []
         # kinematic winch state (see module doc)
         self._u = u0.astype(float).copy()
+        self.cmd, self._last_chunk = self._u.copy(), 0.0  # the winch command at the chunk's end [m]
         self._u_start, self._u_target = self._u.copy(), self._u.copy()
         self._t_chunk, self._len_chunk, self._t_last = 0.0, 1.0, 0.0
         self._t_undo, self._u_undo = 0.0, self._u  # the winches before the last step's update

@@ -56,9 +56,11 @@ cdef inline double _py_mod(double x, double y) noexcept nogil:
     return mod
 
 
-cdef inline void _frame(
+cpdef void platform_frame(
     const double[::1] p_node, const double[::1] rot9, const double[::1] com, double[::1] pos, double[:, ::1] R
 ) noexcept nogil:
+    """Platform frame from the body node at the COM: R (3, 3) from the node's row-major ``rot9`` (9,) and
+    the reference point pos = p_node - R com [m] (3,), into ``pos`` and ``R``."""
     cdef Py_ssize_t i, j
     for i in range(3):
         for j in range(3):
@@ -67,17 +69,16 @@ cdef inline void _frame(
         pos[i] = p_node[i] - (R[i, 0] * com[0] + R[i, 1] * com[1] + R[i, 2] * com[2])
 
 
-def platform_frame(
-    const double[::1] p_node, const double[::1] rot9, const double[::1] com, double[::1] pos, double[:, ::1] R
-) -> None:
-    """Platform frame from the body node at the COM: R (3, 3) from the node's row-major ``rot9`` (9,) and
-    the reference point pos = p_node - R com [m] (3,), into ``pos`` and ``R``."""
-    _frame(p_node, rot9, com, pos, R)
-
-
-cdef int _excess(
+cpdef int pulley_excess(
     const double[::1] pos, const double[:, ::1] R, const double[:, :, ::1] geom, double radius, double[::1] out
 ) noexcept nogil:
+    """Excess path length over the swivelling pulleys [m] into ``out`` (m,) for the platform at ``pos`` (3,)
+    [m] with rotation ``R`` (3, 3); returns -1, or the index of a cable whose platform point lies within a
+    pulley radius of its swivel axis (geometry undefined).
+
+    The path of :func:`cdprl.statics.cable_paths`: wrap ``radius * angle`` plus the tangent, minus the
+    straight span from the pulley centre to the platform point.
+    """
     cdef Py_ssize_t i
     cdef double ax, ay, az, dx, dy, dz, wx, wy, wz, z, hx, hy, hz, x, rho2, c, phi, wrap, free
     for i in range(out.shape[0]):
@@ -104,36 +105,17 @@ cdef int _excess(
     return -1
 
 
-def pulley_excess(
-    const double[::1] pos, const double[:, ::1] R, const double[:, :, ::1] geom, double radius, double[::1] out
-) -> int:
-    """Excess path length over the swivelling pulleys [m] into ``out`` (m,) for the platform at ``pos`` (3,)
-    [m] with rotation ``R`` (3, 3); returns -1, or the index of a cable whose platform point lies within a
-    pulley radius of its swivel axis (geometry undefined).
-
-    The path of :func:`cdprl.statics.cable_paths`: wrap ``radius * angle`` plus the tangent, minus the
-    straight span from the pulley centre to the platform point.
-    """
-    return _excess(pos, R, geom, radius, out)
-
-
-cdef inline void _winches(
+cpdef void winch_lengths(
     const double[::1] q, const long[::1] idx, const double[:, ::1] state, double et, double[::1] out
 ) noexcept nogil:
+    """Paid-out lengths u = q + E(t) [m] into ``out`` (m,): drive coordinates ``q[idx]`` plus the pulley
+    excess on its current line, E = E_start + slope (t - t_start) with ``et`` = t - t_start [s]."""
     cdef Py_ssize_t i
     for i in range(out.shape[0]):
         out[i] = q[idx[i]] + (state[4, i] + state[5, i] * et)
 
 
-def winch_lengths(
-    const double[::1] q, const long[::1] idx, const double[:, ::1] state, double et, double[::1] out
-) -> None:
-    """Paid-out lengths u = q + E(t) [m] into ``out`` (m,): drive coordinates ``q[idx]`` plus the pulley
-    excess on its current line, E = E_start + slope (t - t_start) with ``et`` = t - t_start [s]."""
-    _winches(q, idx, state, et, out)
-
-
-cdef int _update(
+cpdef int drive_update(
     double[::1] scal,
     const double[::1] target,
     const double[::1] u,
@@ -145,6 +127,19 @@ cdef int _update(
     double[:] k_col,
     double[:] force,
 ) noexcept nogil:
+    """One chunk boundary of the drives (:mod:`cdprl.plant` module doc), in place; returns
+    :func:`pulley_excess`'s code (-1: fine; nothing is updated otherwise).
+
+    Args:
+        scal: the plant's scalars (module doc); E's line start and the previous chunk are advanced.
+        target: (m,) paid-out lengths the drives reach at the chunk's end [m]; u: (m,) winches now [m].
+        pos, R: the platform frame now (pulley excess; unused without pulleys).
+        state: (8, m) rows: command c, previous command, previous winch u [m], velocity-loop integral [N],
+            E at the chunk start [m], E's slope [m/s], previous measured excess since the start [m] (all
+            updated for the new chunk), excess at the start e0 [m] (constant).
+        excess: (m,) scratch for the measured excess [m].
+        k_col, force: (m,) outputs: the ODE2 stiffness column of the clock coordinate and force vector.
+    """
     cdef double t = scal[_T], e_t = scal[_E_T], duration = scal[_DURATION], last_chunk = scal[_LAST]
     cdef double radius = scal[_RADIUS], kp = scal[_KP], gain = scal[_GAIN], k = scal[_K], kv = scal[_KV]
     cdef bint feed_forward = scal[_FF] != 0.0, pulley = radius > 0.0
@@ -152,7 +147,7 @@ cdef int _update(
     cdef Py_ssize_t i
     cdef int bad
     if pulley:
-        bad = _excess(pos, R, geom, radius, excess)
+        bad = pulley_excess(pos, R, geom, radius, excess)
         if bad >= 0:
             return bad
     if t != 0.0:
@@ -184,35 +179,7 @@ cdef int _update(
     return -1
 
 
-def drive_update(
-    double[::1] scal,
-    const double[::1] target,
-    const double[::1] u,
-    const double[::1] pos,
-    const double[:, ::1] R,
-    const double[:, :, ::1] geom,
-    double[:, ::1] state,
-    double[::1] excess,
-    double[:] k_col,
-    double[:] force,
-) -> int:
-    """One chunk boundary of the drives (:mod:`cdprl.plant` module doc), in place; returns
-    :func:`pulley_excess`'s code (-1: fine; nothing is updated otherwise).
-
-    Args:
-        scal: the plant's scalars (module doc); E's line start and the previous chunk are advanced.
-        target: (m,) paid-out lengths the drives reach at the chunk's end [m]; u: (m,) winches now [m].
-        pos, R: the platform frame now (pulley excess; unused without pulleys).
-        state: (8, m) rows: command c, previous command, previous winch u [m], velocity-loop integral [N],
-            E at the chunk start [m], E's slope [m/s], previous measured excess since the start [m] (all
-            updated for the new chunk), excess at the start e0 [m] (constant).
-        excess: (m,) scratch for the measured excess [m].
-        k_col, force: (m,) outputs: the ODE2 stiffness column of the clock coordinate and force vector.
-    """
-    return _update(scal, target, u, pos, R, geom, state, excess, k_col, force)
-
-
-def boundary_from_node(
+cpdef int boundary_from_node(
     double[::1] scal,
     const double[::1] target,
     const double[::1] q,
@@ -228,15 +195,15 @@ def boundary_from_node(
     double[::1] pos,
     double[:, ::1] R,
     double[::1] u,
-) -> int:
+) noexcept nogil:
     """:func:`drive_update` from the raw solver state (ODE2 coordinates ``q``, winch indices ``idx``, body
     node position and rotation): the frame and the winches it reads are left in ``pos``, ``R``, ``u``."""
-    _frame(p_node, rot9, com, pos, R)
-    _winches(q, idx, state, scal[_T] - scal[_E_T], u)
-    return _update(scal, target, u, pos, R, geom, state, excess, k_col, force)
+    platform_frame(p_node, rot9, com, pos, R)
+    winch_lengths(q, idx, state, scal[_T] - scal[_E_T], u)
+    return drive_update(scal, target, u, pos, R, geom, state, excess, k_col, force)
 
 
-def euler_rows(const double[:, :, ::1] R, double[:, ::1] out) -> None:
+cpdef void euler_rows(const double[:, :, ::1] R, double[:, ::1] out) noexcept nogil:
     """Angles (alpha, beta, gamma) [rad] with R = Rx(alpha) Ry(beta) Rz(gamma) for rotation matrices
     (n, 3, 3) into ``out`` (n, 3); as :func:`cdprl.plant.euler_xyz_from_matrix` (|beta| < pi/2)."""
     cdef Py_ssize_t n

@@ -45,7 +45,7 @@ length (what the PLC commands) and returns sensor readings.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import exudyn as exu
 import numpy as np
@@ -101,31 +101,17 @@ class Readings:
 
     def head(self, n: int) -> Readings:
         """The first n readings."""
-        return Readings(
-            *(getattr(self, f)[:n] for f in ("t", "pose", "encoders", "tensions", "true_tensions", "winch"))
-        )
+        return Readings(*(getattr(self, f.name)[:n] for f in fields(self)))
 
     def state(self, i: int) -> PlantState:
-        return PlantState(
-            float(self.t[i]),
-            self.pose[i],
-            self.encoders[i],
-            self.tensions[i],
-            self.true_tensions[i],
-            self.winch[i],
-        )
+        return PlantState(*(getattr(self, f.name)[i] for f in fields(self)))
 
     @classmethod
     def stack(cls, states: list[PlantState], m: int) -> Readings:
         """Readings from a list of states (``m`` cables: the width when the list is empty)."""
         if not states:
             return cls(np.zeros(0), np.zeros((0, 6)), *(np.zeros((0, m)) for _ in range(4)))
-        return cls(
-            np.array([s.t for s in states]),
-            *(np.array([getattr(s, f) for s in states]) for f in ("pose", "encoders", "tensions")),
-            np.array([s.true_tensions for s in states]),
-            np.array([s.winch for s in states]),
-        )
+        return cls(*(np.array([getattr(s, f.name) for s in states]) for f in fields(cls)))
 
 
 def euler_xyz_from_matrix(R: np.ndarray) -> np.ndarray:
@@ -196,10 +182,8 @@ class ElasticPlant:
             true.pulley_axes,
         )
         self._build(pose0, u0, f0)
-        self.cmd = u0.copy()  # drive commands at the current chunk's end [m] (true paid-out length)
         self.t = 0.0
         self.m = m
-        self._last_chunk = 0.0
         self._error = None
 
     _per_step: Callable[[float], None] | None = None  # hook at every step's start (t = end of step), s
@@ -292,8 +276,6 @@ class ElasticPlant:
         self._K[np.arange(m), np.arange(m)] = self._k_drive
         damping = np.zeros((n_dof, n_dof))
         damping[np.arange(m), np.arange(m)] = self.k_vel  # velocity loop; its feed-forward is in _force
-        # pulley excess since the start, E(t) = E_start + slope (t - t_start) (module doc), and the excess of
-        # the pose measured at the previous chunk boundary (for the extrapolation)
         # the drives' state, rows (cdprl.drives.drive_update): command c, previous command, previous winch u,
         # velocity-loop integral (starts holding the cable tension), E at the chunk start, E's slope,
         # previous measured excess, excess at the start e0
@@ -397,7 +379,6 @@ class ElasticPlant:
             frame = self._last_frame if now is not None and now is self._last_state else self._frame()
         target = self.winch_from_commands(np.asarray(enc_cmd_end, float))
         self._drive_update(target, duration, u, frame)
-        self.cmd = target
 
     def _drive_update(
         self, target: np.ndarray, duration: float, u: np.ndarray, frame: tuple[np.ndarray, np.ndarray] | None
@@ -500,6 +481,45 @@ class ElasticPlant:
 
         return boundary
 
+    def _solve_chunks(
+        self, on_boundary: Callable[[int], None], t0: float, chunk: float, n_chunks: int
+    ) -> PlantFailure | None:
+        """One solver call over ``n_chunks`` chunks from t0, ``on_boundary(k)`` called from the pre-step
+        hook at the start of chunk k (:meth:`_boundaries`; the flexible plant's per-step update after it).
+        Returns the solver failure that ended the call early, else None; any other exception raised in the
+        hook stops the call and is re-raised here."""
+        boundary = self._boundaries(t0, chunk, n_chunks)
+        per_step = self._per_step
+        self._error = None
+
+        def pre_step(mbs, t: float) -> bool:
+            try:
+                k = boundary(t)
+                if k >= 0:
+                    on_boundary(k)
+                if per_step is not None:  # subclasses that update the model every step (flexible cables)
+                    per_step(t)
+            except BaseException as exc:
+                self._error = exc
+                return False
+            return True
+
+        self.mbs.SetPreStepUserFunction(pre_step)
+        self._advance_hook = False
+        failure: PlantFailure | None = None
+        try:
+            self._solve(t0 + n_chunks * chunk, n_chunks * self._steps(chunk))
+        except PlantFailure as exc:
+            failure = exc
+        finally:
+            self.mbs.SetPreStepUserFunction(0)
+        self._has_jacobian = True
+        if isinstance(self._error, PlantFailure):
+            return self._error
+        if self._error is not None:
+            raise self._error
+        return failure
+
     def run(
         self, n_chunks: int, chunk: float, on_chunk: Callable[[int, PlantState], np.ndarray]
     ) -> PlantState:
@@ -508,43 +528,16 @@ class ElasticPlant:
         pre-step hook (no per-chunk solver start-up cost, the fast path for rollouts).  An exception raised
         by ``on_chunk`` stops the simulation and is re-raised here.  Returns the state at the end.
         """
-        spc = self._steps(chunk)
         t0 = self.t
-        self._error: BaseException | None = None
 
-        boundary = self._boundaries(t0, chunk, n_chunks)
+        def on_boundary(k: int) -> None:
+            self.t = round(t0 + k * chunk, 12)
+            now = self.state()
+            self._chunk_start(on_chunk(k, now), chunk, now)
 
-        def pre_step(mbs, t: float) -> bool:
-            try:
-                k = boundary(t)
-                if k < 0:
-                    return True
-                self.t = round(t0 + k * chunk, 12)
-                now = self.state()
-                self._chunk_start(on_chunk(k, now), chunk, now)
-            except BaseException as exc:
-                self._error = exc
-                return False
-            return True
-
-        if self._per_step is not None:  # subclasses that update the model every step (flexible cables)
-            chunk_hook, per_step = pre_step, self._per_step
-
-            def pre_step(mbs, t: float) -> bool:
-                ok = chunk_hook(mbs, t)
-                if ok:
-                    per_step(t)
-                return ok
-
-        self.mbs.SetPreStepUserFunction(pre_step)
-        self._advance_hook = False
-        try:
-            self._solve(t0 + n_chunks * chunk, n_chunks * spc)
-        finally:
-            self.mbs.SetPreStepUserFunction(0)
-        self._has_jacobian = True
-        if self._error is not None:
-            raise self._error
+        failure = self._solve_chunks(on_boundary, t0, chunk, n_chunks)
+        if failure is not None:
+            raise failure
         self.t = round(t0 + n_chunks * chunk, 12)
         return self.state()
 
@@ -569,7 +562,7 @@ class ElasticPlant:
             raise CdprlError(f"run_schedule: not available for {type(self).__name__} (step by step: run)")
         if self.t != 0.0:
             raise CdprlError(f"run_schedule: needs a fresh plant (t = 0), not t = {self.t} s")
-        spc, n, m = self._steps(chunk), len(commands), self.m
+        n, m = len(commands), self.m
         targets = self.winch_from_commands(np.asarray(commands, float))
         rows = n // every + 1  # readings at the boundaries 0, every, ... and the end
         t_r, pos_r, rot_r, u_r = (
@@ -589,48 +582,27 @@ class ElasticPlant:
             self._f_col,
         )
         scratch = np.zeros(3), np.zeros((3, 3)), np.zeros(m)
-        boundary = self._boundaries(0.0, chunk, n)
-        self._error = None
 
-        def pre_step(mbs, t: float) -> bool:
-            try:
-                k = boundary(t)
-                if k < 0:
-                    return True
-                self.t = sc[drives.T] = round(k * chunk, 12)
-                sc[drives.DURATION] = chunk
-                i, sub = divmod(k, every)
-                pos, R, u = (pos_r[i], rot_r[i], u_r[i]) if sub == 0 else scratch
-                bad = boundary_from_node(
-                    sc, targets[k], get_q(), idx, get(node, _POSITION), get(node, _ROTATION), com, geom, ds,
-                    excess, k_col, f_col, pos, R, u,
-                )  # fmt: skip
-                if sub == 0:
-                    t_r[i] = self.t
-                    done[0] = i + 1
-                self._set_drive(bad)
-            except BaseException as exc:
-                self._error = exc
-                return False
-            return True
+        def on_boundary(k: int) -> None:
+            self.t = sc[drives.T] = round(k * chunk, 12)
+            sc[drives.DURATION] = chunk
+            i, sub = divmod(k, every)
+            pos, R, u = (pos_r[i], rot_r[i], u_r[i]) if sub == 0 else scratch
+            bad = boundary_from_node(
+                sc, targets[k], get_q(), idx, get(node, _POSITION), get(node, _ROTATION), com, geom, ds,
+                excess, k_col, f_col, pos, R, u,
+            )  # fmt: skip
+            if sub == 0:
+                t_r[i] = self.t
+                done[0] = i + 1
+            self._set_drive(bad)
 
         sensors = self.settings.solution.sensors
         sensors.active, sensors.writePeriod = True, every * chunk
-        mbs.SetPreStepUserFunction(pre_step)
-        self._advance_hook = False
-        failure: PlantFailure | None = None
         try:
-            self._solve(n * chunk, n * spc)
-        except PlantFailure as exc:
-            failure = exc
+            failure = self._solve_chunks(on_boundary, 0.0, chunk, n)
         finally:
-            mbs.SetPreStepUserFunction(0)
             sensors.active = False
-        self._has_jacobian = True
-        if isinstance(self._error, PlantFailure):
-            failure = self._error
-        elif self._error is not None:
-            raise self._error
         r = done[0]
         if failure is None:  # the end
             self.t = t_r[r] = round(n * chunk, 12)
@@ -669,7 +641,7 @@ class ElasticPlant:
     def velocity(self) -> np.ndarray:
         """True velocity (3,) [m/s] of the platform's reference point: v_com - omega x (R com)."""
         mbs, n = self.mbs, self.n_body
-        R = np.asarray(mbs.GetNodeOutput(n, _ROTATION)).reshape(3, 3)
+        _, R = self._frame()
         w = np.asarray(mbs.GetNodeOutput(n, _OMEGA))
         return np.asarray(mbs.GetNodeOutput(n, _VELOCITY)) - np.cross(w, R @ self._com)
 

@@ -40,7 +40,7 @@ __all__ = [
     "check_guards",
     "chunks_per_action",
     "episode_steps",
-    "first_violation",
+    "guard_violation",
     "observations",
     "reward_mm",
     "rollout",
@@ -90,30 +90,35 @@ class Episode:
     meta: dict = field(default_factory=dict)
 
 
-def check_guards(robot: Robot, s: PlantState, guards: Guards) -> None:
-    """Raise :class:`EpisodeTerminated` with the reason if a guard trips (slack, over-tension, workspace)."""
-    f, m = s.true_tensions, guards.workspace_margin  # scalar checks: this runs once per chunk
-    f_min, f_max = f.min(), f.max()
-    if f_min < guards.slack_n:
-        raise EpisodeTerminated(f"slack cable {int(np.argmin(f)) + 1} at t = {s.t:.3f} s")
-    if f_max > guards.over_tension_factor * robot.f_max:
-        raise EpisodeTerminated(
-            f"over-tension on cable {int(np.argmax(f)) + 1} ({f_max:.0f} N) at t = {s.t:.3f} s"
-        )
-    lo, hi = robot.workspace_lower.tolist(), robot.workspace_upper.tolist()
-    if not all(lo[i] - m <= x <= hi[i] + m for i, x in enumerate(s.pose[:3].tolist())):
-        raise EpisodeTerminated(f"left the workspace at t = {s.t:.3f} s")
-
-
-def first_violation(robot: Robot, readings: Readings, guards: Guards, upto: int) -> int | None:
-    """Index of the first of readings 0..upto-1 at which :func:`check_guards` trips, else None."""
-    f, p, m = readings.true_tensions[:upto], readings.pose[:upto, :3], guards.workspace_margin
-    bad = (f.min(axis=1, initial=np.inf) < guards.slack_n) | (
-        f.max(axis=1, initial=-np.inf) > guards.over_tension_factor * robot.f_max
-    )
+def guard_violation(
+    robot: Robot, t: np.ndarray, pos: np.ndarray, true_tensions: np.ndarray, guards: Guards
+) -> tuple[int, str] | None:
+    """The first of n states (times t (n,) [s], positions (n, 3) [m], true tensions (n, m) [N]) at which a
+    guard trips (slack cable, over-tension, left the workspace: checked in that order) and its reason."""
+    f, m = np.asarray(true_tensions), guards.workspace_margin
+    if len(f) == 0:
+        return None
+    slack = f.min(axis=1) < guards.slack_n
+    over = f.max(axis=1) > guards.over_tension_factor * robot.f_max
     lo, hi = robot.workspace_lower[:3] - m, robot.workspace_upper[:3] + m
-    bad |= np.any((p < lo) | (p > hi), axis=1)
-    return int(np.argmax(bad)) if bad.any() else None
+    out = np.any((pos < lo) | (pos > hi), axis=1)
+    bad = slack | over | out
+    if not bad.any():
+        return None
+    k = int(np.argmax(bad))
+    at = f"at t = {t[k]:.3f} s"
+    if slack[k]:
+        return k, f"slack cable {int(np.argmin(f[k])) + 1} {at}"
+    if over[k]:
+        return k, f"over-tension on cable {int(np.argmax(f[k])) + 1} ({f[k].max():.0f} N) {at}"
+    return k, f"left the workspace {at}"
+
+
+def check_guards(robot: Robot, s: PlantState, guards: Guards) -> None:
+    """Raise :class:`EpisodeTerminated` with the reason if a guard trips (:func:`guard_violation`)."""
+    hit = guard_violation(robot, np.array([s.t]), s.pose[None, :3], s.true_tensions[None], guards)
+    if hit is not None:
+        raise EpisodeTerminated(hit[1])
 
 
 def observations(
@@ -235,10 +240,13 @@ def rollout(
         pending.append(a)
         act[k] = a
 
+    def compensation(jc: int) -> np.ndarray:  # p_a - p_r at the end of chunk jc (eq. 16-17) [m]
+        return st["cum"] + (jc % n_sub + 1) / n_sub * st["exe"]
+
     def command(jc: int) -> np.ndarray:  # encoder command at the end of chunk jc
         if fixed_cmds is not None:
             return fixed_cmds[jc + 1]
-        return path.commands(at(jc + 1), st["cum"] + (jc % n_sub + 1) / n_sub * st["exe"])
+        return path.commands(at(jc + 1), compensation(jc))
 
     def observe(k: slice, enc_prev: np.ndarray, enc: np.ndarray, ten: np.ndarray) -> np.ndarray:
         return observations(enc_prev, enc, ref.pos[done_ref[k], :3], ten, nxt[k], action_bound)
@@ -259,20 +267,19 @@ def rollout(
                     draws.append(z)
                     begin_cycle(k)
                     decide(k, None)
-                comp[jc] = st["cum"] + (sub + 1) / n_sub * st["exe"]  # as command()
+                comp[jc] = compensation(jc)
             begin_cycle(K)
             draws.append(plant._tension_noise())
             noise = None if draws[0] is None else np.array(draws)
             cmds = path.commands_batch(np.minimum(np.arange(1, n_chunks + 1), n_ref - 1), comp)
         readings, failure = plant.run_schedule(cmds, timing.chunk, n_sub, noise)
-        k_bad = first_violation(robot, readings, guards, min(len(readings), K))
-        if k_bad is not None:
+        n = min(len(readings), K)  # the cycle starts (the final reading is not guarded)
+        hit = guard_violation(
+            robot, readings.t[:n], readings.pose[:n, :3], readings.true_tensions[:n], guards
+        )
+        if hit is not None:
+            k_bad, reason = hit
             terminated, last = True, max(k_bad - 1, 0)
-            try:  # the reason, worded as the step-by-step path words it
-                check_guards(robot, readings.state(k_bad), guards)
-                raise CdprlError(f"rollout: first_violation and check_guards disagree at cycle {k_bad}")
-            except EpisodeTerminated as exc:
-                reason = str(exc)
             readings = readings.head(k_bad)
         elif failure is not None:
             terminated, reason, last = True, str(failure), max(len(readings) - 1, 0)
