@@ -53,7 +53,7 @@ from cdprl.trajectory import trajectory_sets
 
 CONFIG = "config/config.yaml"
 TIMINGS = {"": Timing(0.01, 0.01, 0.01), "_2ms": Timing(0.002, 0.01, 0.01)}
-REPEATS = 5
+REPEATS = 15  # best of: the VM has slow spells of ~0.3-1 s (single episodes vary 85-166 RTF in one process)
 BARE_RAMP_M = 0.01  # m of cable paid out over the episode by every winch in ``rtf_bare_solver_ramp``
 
 
