@@ -35,6 +35,7 @@ import torch
 from torch import Tensor, nn
 
 from cdprl.errors import CdprlError
+from cdprl.features import FEATURES
 
 BETA_CONVENTIONS = ("inverse_temperature", "temperature")
 UPDATE_ORDERS = ("jax", "rlkit")
@@ -67,6 +68,11 @@ class IQLConfig:
     # critics always see the whole state. The cdprl configs drop the "action to be performed" (state part 5,
     # columns 27-29): fed back through it, a policy copies its previous action and drifts (README).
     actor_exclude_obs: tuple[int, ...] = ()
+    # the same for the critics (Q1, Q2, V): columns they do not see (default: they see everything)
+    critic_exclude_obs: tuple[int, ...] = ()
+    # derived features appended to the observation before normalisation (cdprl.features, e.g. "enc_delta");
+    # actor_exclude_obs / critic_exclude_obs index into the extended vector
+    obs_features: tuple[str, ...] = ()
     # data
     normalize_observations: bool = True  # mean/std of the dataset observations, std + eps (1 if std < eps)
     obs_norm_eps: float = 1e-3
@@ -108,8 +114,12 @@ class IQLConfig:
                 raise bad(name, "must be > 0")
         if not self.hidden or min(self.hidden) < 1:
             raise bad("hidden", "must be a non-empty tuple of positive widths")
-        if any(int(i) < 0 for i in self.actor_exclude_obs):
-            raise bad("actor_exclude_obs", "indices must be >= 0")
+        for name in ("actor_exclude_obs", "critic_exclude_obs"):
+            if any(int(i) < 0 for i in getattr(self, name)):
+                raise bad(name, "indices must be >= 0")
+        unknown = [n for n in self.obs_features if n not in FEATURES]
+        if unknown:
+            raise bad("obs_features", f"unknown feature '{unknown[0]}' (choose from {sorted(FEATURES)})")
         if self.reward_transform is not None and len(self.reward_transform) != 2:
             raise bad("reward_transform", "must be (scale, shift) or None")
 
@@ -169,16 +179,15 @@ def resolve_reward_transform(config: IQLConfig, data_stage: tuple[float, float])
 # ------------------------------------------------------------------------------------- pure helpers
 
 
-def actor_columns(obs_dim: int, exclude: tuple[int, ...]) -> list[int]:
-    """Observation columns the policy reads: ``range(obs_dim)`` but ``exclude`` (CdprlError if outside)."""
+def input_columns(obs_dim: int, exclude: tuple[int, ...], key: str = "actor_exclude_obs") -> list[int]:
+    """Observation columns a network reads: ``range(obs_dim)`` but ``exclude`` (CdprlError naming the
+    IQLConfig field ``key`` if an index is outside or nothing is left)."""
     bad = sorted(int(i) for i in exclude if not 0 <= int(i) < obs_dim)
     if bad:
-        raise CdprlError(
-            f"IQLConfig.actor_exclude_obs: index {bad[0]} outside the observation (size {obs_dim})"
-        )
+        raise CdprlError(f"IQLConfig.{key}: index {bad[0]} outside the observation (size {obs_dim})")
     cols = [i for i in range(obs_dim) if i not in {int(j) for j in exclude}]
     if not cols:
-        raise CdprlError("IQLConfig.actor_exclude_obs: excludes every observation feature")
+        raise CdprlError(f"IQLConfig.{key}: excludes every observation feature")
     return cols
 
 
@@ -416,12 +425,14 @@ class IQL:
         self.config, self.obs_dim, self.act_dim = config, obs_dim, act_dim
         gen = torch.Generator().manual_seed(config.seed)
         h = tuple(config.hidden)
-        self.actor_columns = actor_columns(obs_dim, config.actor_exclude_obs)
+        self.actor_columns = input_columns(obs_dim, config.actor_exclude_obs)
         self._actor_idx = torch.tensor(self.actor_columns, dtype=torch.long)
-        n_in = len(self.actor_columns)
+        self.critic_columns = input_columns(obs_dim, config.critic_exclude_obs, "critic_exclude_obs")
+        self._critic_idx = torch.tensor(self.critic_columns, dtype=torch.long)
+        n_in, n_c = len(self.actor_columns), len(self.critic_columns)
         self.actor = GaussianPolicy(n_in, act_dim, h, gen, (config.log_std_min, config.log_std_max))
-        self.q = TwinQ(obs_dim, act_dim, h, gen)
-        self.v = ValueFunction(obs_dim, h, gen)
+        self.q = TwinQ(n_c, act_dim, h, gen)
+        self.v = ValueFunction(n_c, h, gen)
         self.q_target = copy.deepcopy(self.q).requires_grad_(False)
         self.bf16 = bool(config.bf16)
         for m in (self.actor.net, self.q, self.q_target, self.v.net):
@@ -499,7 +510,8 @@ class IQL:
         "policy_loss" and "weight_mean" are present only on policy steps (step ≡ 0 mod policy_update_period).
         """
         c = self.config
-        obs, act, rew, mask, next_obs = batch
+        obs_all, act, rew, mask, next_obs = batch
+        obs, next_obs = self.critic_inputs(obs_all), self.critic_inputs(next_obs)
         policy_step = self.step % c.policy_update_period == 0
         sa = torch.cat([obs, act], dim=-1)
         q_bar = _forward(self._views["q_target"], sa, self.bf16).amin(dim=0)[:, 0]  # Q̄ = min_i Q_target,i
@@ -514,7 +526,7 @@ class IQL:
                 next_v = self._v(next_obs)
         out = {"v_loss": v_loss, "v_mean": v.mean(), "adv_mean": (q_bar - v).mean()}
         if policy_step:
-            out["policy_loss"], w = self._update_policy(obs, act, q_bar - v)
+            out["policy_loss"], w = self._update_policy(obs_all, act, q_bar - v)
             out["weight_mean"] = w.mean()
         y = rew + c.discount * mask * next_v
         out["q_loss"], q = self._update_q(obs, act, y)
@@ -523,9 +535,16 @@ class IQL:
         self.step += 1
         return out
 
+    def critic_inputs(self, obs: Tensor) -> Tensor:
+        """The columns of normalised observations (B, obs_dim) that Q and V read."""
+        if len(self.critic_columns) < self.obs_dim:
+            return obs.index_select(1, self._critic_idx)
+        return obs
+
     @torch.no_grad()
     def evaluate(self, obs: Tensor, act: Tensor) -> dict[str, Tensor]:
         """Mean predicted Q1, Q2 and V on a fixed batch (normalised obs), in float32."""
+        obs = self.critic_inputs(obs)
         q = self.q(obs, act)
         return {"eval_q1": q[0].mean(), "eval_q2": q[1].mean(), "eval_v": self.v(obs).mean()}
 

@@ -7,7 +7,9 @@ The deployed function is the Gaussian policy's mean (paper §3.4: evaluation use
     a = tanh(MLP((s[cols] − obs_mean) / obs_std)) ∈ [−1, 1]^act_dim,     compensation [m] = a · action_scale_m
 
 ``cols`` (sidecar ``architecture.input_columns``; all when absent) are the observation features the policy
-reads (IQLConfig.actor_exclude_obs); callers always pass the whole observation (``obs_dim`` values).
+reads (IQLConfig.actor_exclude_obs); callers always pass the whole observation (``obs_dim`` values). With
+``architecture.obs_features`` (derived features, :mod:`cdprl.features`) ``s`` is the extended observation
+obs @ M and ``cols`` index into it.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from safetensors.torch import save_file
 from torch import Tensor, nn
 
 from cdprl.errors import CdprlError
+from cdprl.features import extended_dim, feature_map
 from cdprl.io import atomic_path, sha256_file, write_json_atomic
 
 WEIGHTS, SIDECAR = "policy.safetensors", "policy.json"
@@ -40,7 +43,12 @@ class DeterministicActor(nn.Module):
     normalisation inside."""
 
     def __init__(
-        self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], columns: list[int] | None = None
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden: tuple[int, ...],
+        columns: list[int] | None = None,
+        features: tuple[str, ...] = (),
     ) -> None:
         super().__init__()
         cols = list(range(obs_dim)) if columns is None else [int(c) for c in columns]
@@ -49,11 +57,17 @@ class DeterministicActor(nn.Module):
         self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in itertools.pairwise(sizes))
         self.register_buffer("obs_mean", torch.zeros(n_in))
         self.register_buffer("obs_std", torch.ones(n_in))
-        self.select = n_in < obs_dim
+        self.features = bool(features)
+        if self.features:  # extended observation and column choice in one linear map, obs @ M[:, cols]
+            m = torch.from_numpy(feature_map(obs_dim, features)[:, cols]).float()
+            self.register_buffer("in_map", m, persistent=False)
+        self.select = n_in < obs_dim and not self.features
         self.register_buffer("columns", torch.tensor(cols, dtype=torch.long), persistent=False)
 
     def forward(self, obs: Tensor) -> Tensor:
-        if self.select:
+        if self.features:
+            obs = obs @ self.in_map
+        elif self.select:
             obs = obs.index_select(-1, self.columns)
         x = (obs - self.obs_mean) / self.obs_std
         for layer in self.layers[:-1]:
@@ -73,14 +87,16 @@ def expected_shapes(arch: dict[str, Any]) -> dict[str, list[int]]:
 
 
 def input_columns(arch: dict[str, Any]) -> list[int]:
-    """Observation columns the network reads (``input_columns``, default all of ``obs_dim``), validated."""
-    obs_dim = int(arch["obs_dim"])
+    """Columns of the (extended) observation the network reads (``input_columns``, default all), validated."""
+    feats = arch.get("obs_features", ())
+    n = extended_dim(int(arch["obs_dim"]), feats)
     cols = arch.get("input_columns")
     if cols is None:
-        return list(range(obs_dim))
+        return list(range(n))
     cols = [int(c) for c in cols]
-    if not cols or sorted(set(cols)) != cols or cols[0] < 0 or cols[-1] >= obs_dim:
-        raise CdprlError(f"policy: input_columns {cols} must be increasing indices below obs_dim {obs_dim}")
+    if not cols or sorted(set(cols)) != cols or cols[0] < 0 or cols[-1] >= n:
+        what = f"obs_dim {n}" if not feats else f"the extended observation's {n} (obs_features {list(feats)})"
+        raise CdprlError(f"policy: input_columns {cols} must be increasing indices below {what}")
     return cols
 
 
@@ -209,7 +225,10 @@ def load_policy(path: str | os.PathLike) -> Policy:
     extra = sorted(set(tensors) - set(shapes))
     if extra:
         raise CdprlError(f"{weights}: unexpected tensor '{extra[0]}'")
-    module = DeterministicActor(int(arch["obs_dim"]), int(arch["act_dim"]), tuple(arch["hidden"]), cols)
+    feats = tuple(arch.get("obs_features", ()))
+    module = DeterministicActor(
+        int(arch["obs_dim"]), int(arch["act_dim"]), tuple(arch["hidden"]), cols, feats
+    )
     module.load_state_dict({k: v for k, v in tensors.items() if k != "log_std"})
     module.eval()
     return Policy(module=module, meta=meta, log_std=tensors["log_std"])
@@ -236,7 +255,8 @@ def export_torchscript(policy: Policy, path: str | os.PathLike) -> Path:
 
 
 def export_onnx(policy: Policy, path: str | os.PathLike, opset: int = 17) -> Path:
-    """ONNX graph, node by node: [Gather,] Sub, Div, (Gemm, Relu)*, Gemm, Tanh; input "obs" [N, obs_dim]."""
+    """ONNX graph, node by node: [Gather | MatMul (features)], Sub, Div, (Gemm, Relu)*, Gemm, Tanh;
+    input "obs" [N, obs_dim]."""
     import onnx
     from onnx import TensorProto, helper, numpy_helper
 
@@ -247,7 +267,11 @@ def export_onnx(policy: Policy, path: str | os.PathLike, opset: int = 17) -> Pat
         numpy_helper.from_array(sd["obs_std"], "obs_std"),
     ]
     nodes, x_in = [], "obs"
-    if policy.module.select:
+    if policy.module.features:
+        inits.append(numpy_helper.from_array(policy.module.in_map.numpy(), "in_map"))
+        nodes.append(helper.make_node("MatMul", ["obs", "in_map"], ["obs_sel"]))
+        x_in = "obs_sel"
+    elif policy.module.select:
         inits.append(numpy_helper.from_array(policy.module.columns.numpy().astype(np.int64), "columns"))
         nodes.append(helper.make_node("Gather", ["obs", "columns"], ["obs_sel"], axis=1))
         x_in = "obs_sel"

@@ -32,6 +32,7 @@ from tqdm import tqdm
 
 from cdprl.dataset import Dataset, read_dataset
 from cdprl.errors import CdprlError
+from cdprl.features import extend
 from cdprl.io import atomic_path, sha256_file, write_json_atomic, write_text_atomic
 from cdprl.iql import IQL, Batch, IQLConfig, resolve_reward_transform
 from cdprl.policy import save_policy
@@ -75,8 +76,12 @@ class Data:
     """The dataset as one float32 tensor table [obs | act | rew | mask | next_obs] for one-gather sampling."""
 
     def __init__(self, ds: Dataset, config: IQLConfig) -> None:
-        self.obs_dim, self.act_dim, self.n = ds.obs_dim, ds.act_dim, ds.n
-        obs = torch.from_numpy(ds.observations).double()
+        features = tuple(config.obs_features)
+        observations = extend(ds.observations, features)  # [obs | derived features] (cdprl.features)
+        next_observations = extend(ds.next_observations, features)
+        self.raw_obs_dim, self.act_dim, self.n = ds.obs_dim, ds.act_dim, ds.n
+        self.obs_dim = observations.shape[1]
+        obs = torch.from_numpy(observations).double()
         if config.normalize_observations:
             self.obs_mean, self.obs_std = observation_normalisation(obs, config.obs_norm_eps)
         else:
@@ -91,11 +96,11 @@ class Data:
 
         self.table = torch.cat(
             [
-                norm(ds.observations),
+                norm(observations),
                 torch.from_numpy(ds.actions),
                 rew[:, None].float(),
                 mask[:, None].float(),
-                norm(ds.next_observations),
+                norm(next_observations),
             ],
             dim=1,
         ).contiguous()
@@ -351,7 +356,8 @@ def _check_resumable(prev: dict[str, Any], meta: dict[str, Any], out: Path) -> N
 def _export(out: Path, iql: IQL, data: Data, ds: Dataset, config: IQLConfig) -> None:
     arch = {
         "type": "gaussian_mlp_tanh_mean",
-        "obs_dim": data.obs_dim,
+        "obs_dim": data.raw_obs_dim,
+        **({"obs_features": list(config.obs_features)} if config.obs_features else {}),
         "input_columns": iql.actor_columns,
         "act_dim": data.act_dim,
         "hidden": list(config.hidden),

@@ -50,6 +50,16 @@ $defs:
         type: array
         items: {type: integer, minimum: 0}
         uniqueItems: true
+      critic_exclude_obs:
+        description: observation columns Q1, Q2 and V do not see (default none)
+        type: array
+        items: {type: integer, minimum: 0}
+        uniqueItems: true
+      obs_features:
+        description: "derived features appended to the 30-value state (cdprl.features): enc_delta = encoders at t_k - at t_{k-1} (columns 30-37); the exclude lists index into the extended vector"
+        type: array
+        items: {enum: [enc_delta]}
+        uniqueItems: true
   sim_collect:
     type: object
     additionalProperties: false
@@ -206,6 +216,16 @@ properties:
           segments: {type: integer, minimum: 1, default: 20}
           m_range: {$ref: "#/$defs/range2", default: [-0.02, 0.02]}
           eta_frac: {type: number, minimum: 0, default: 0.1}
+          m_redraw_cycles:
+            description: "beyond eq. (15): m redrawn every N action cycles (0 = once per episode, the paper)"
+            type: integer
+            minimum: 0
+            default: 0
+          m_walk_frac:
+            description: "beyond eq. (15): m follows a random walk, step sigma = this x the half-width of m_range per action cycle (0 = off); exclusive with m_redraw_cycles"
+            type: number
+            minimum: 0
+            default: 0.0
           shards: {type: integer, minimum: 1, default: 1}
 
   iql:

@@ -1,0 +1,129 @@
+"""Derived observation features, per-network input columns, and within-episode exploration of eq. (15)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from cdprl.behaviour import ExperimentBehaviour
+from cdprl.errors import CdprlError
+from cdprl.features import extend, extended_dim, feature_map
+from cdprl.iql import IQL, preset
+from cdprl.policy import DeterministicActor, export_onnx
+
+M = 8  # cables: the 30-value state
+
+
+def _obs(n: int, seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).normal(size=(n, 3 * M + 6)).astype(np.float32)
+
+
+def test_enc_delta_is_encoders_now_minus_before():
+    obs = _obs(5)
+    ext = extend(obs, ["enc_delta"])
+    assert ext.shape == (5, 38) and extended_dim(30, ["enc_delta"]) == 38
+    np.testing.assert_array_equal(ext[:, :30], obs)
+    np.testing.assert_allclose(ext[:, 30:], obs[:, M : 2 * M] - obs[:, :M], rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(extend(obs, []), obs)
+    np.testing.assert_allclose(obs.astype(float) @ feature_map(30, ["enc_delta"]), ext, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "names, match",
+    [(["speed"], "unknown feature 'speed'"), (["enc_delta", "enc_delta"], "listed twice")],
+)
+def test_bad_feature_names_one_line(names, match):
+    with pytest.raises(CdprlError, match=match):
+        extend(_obs(1), names)
+
+
+def test_not_a_state_vector():
+    with pytest.raises(CdprlError, match="not a 3 m \\+ 6 state"):
+        feature_map(31, ["enc_delta"])
+
+
+def test_critics_ignore_excluded_columns():
+    """Q and V read only the columns not excluded: changing an excluded column changes neither."""
+    cfg = preset("experiment", hidden=(16, 16), critic_exclude_obs=tuple(range(0, 16)), seed=3)
+    iql = IQL(38, 3, cfg)
+    assert iql.critic_columns == list(range(16, 38))
+    obs, act = torch.from_numpy(_obs(64, 1)), torch.zeros(64, 3)
+    obs = torch.cat([obs, obs[:, 8:16] - obs[:, :8]], dim=1)
+    moved = obs.clone()
+    moved[:, :16] += 5.0
+    a, b = iql.evaluate(obs, act), iql.evaluate(moved, act)
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    with pytest.raises(CdprlError, match="critic_exclude_obs: index 40 outside"):
+        IQL(38, 3, preset("experiment", critic_exclude_obs=(40,)))
+
+
+def test_actor_with_features_matches_manual_and_onnx(tmp_path):
+    """The loaded actor computes tanh(MLP((ext(obs)[cols] - mean) / std)); the ONNX graph does the same."""
+    cols = [16, 17, 18, *range(30, 38)]  # p_ref when the action completes + encoder deltas
+    actor = DeterministicActor(30, 3, (8,), cols, ("enc_delta",))
+    g = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.copy_(torch.randn(p.shape, generator=g))
+        actor.obs_mean.copy_(torch.randn(len(cols), generator=g))
+        actor.obs_std.copy_(torch.rand(len(cols), generator=g) + 0.5)
+    obs = _obs(7, 2)
+    x = (torch.from_numpy(extend(obs, ["enc_delta"])[:, cols]) - actor.obs_mean) / actor.obs_std
+    with torch.no_grad():
+        want = torch.tanh(actor.layers[1](torch.relu(actor.layers[0](x))))
+    with torch.no_grad():
+        got = actor(torch.from_numpy(obs))
+    torch.testing.assert_close(got, want, rtol=0, atol=1e-5)
+    ort = pytest.importorskip("onnxruntime")
+
+    class P:  # the two attributes export_onnx reads besides the module
+        module, obs_dim, act_dim = actor, 30, 3
+
+    path = export_onnx(P(), tmp_path / "p.onnx")
+    out = ort.InferenceSession(str(path)).run(None, {"obs": obs})[0]
+    np.testing.assert_allclose(out, want.numpy(), rtol=0, atol=1e-5)
+
+
+def _actions(beh: ExperimentBehaviour, n: int, seed: int) -> tuple[np.ndarray, list[np.ndarray]]:
+    beh.reset(np.random.default_rng(seed))
+    dx = np.array([1e-3, -2e-3, 3e-3])
+    acts, ms = [], []
+    for _ in range(n):
+        ms.append(beh.m.copy())
+        acts.append(beh(None, dx, False))
+    return np.array(acts), ms
+
+
+def test_eq15_default_keeps_m_for_the_episode():
+    acts, ms = _actions(ExperimentBehaviour((-0.02, 0.02)), 50, 1)
+    assert all(np.array_equal(ms[0], m) for m in ms)
+    ratio = acts / np.array([1e-3, -2e-3, 3e-3]) / ms[0]
+    assert np.all(np.abs(ratio - 1) <= 0.1 + 1e-12)  # eta within +-10 % of the action
+
+
+def test_redraw_every_n_cycles():
+    _, ms = _actions(ExperimentBehaviour((-0.02, 0.02), redraw_cycles=5), 21, 2)
+    changes = [k for k in range(1, 21) if not np.array_equal(ms[k], ms[k - 1])]
+    assert changes == [6, 11, 16]  # ms[k] is m before call k: redrawn inside calls 5, 10, 15 (after eta)
+    # the first cycle's draws are the default's: same eta stream up to the first redraw
+    a0, _ = _actions(ExperimentBehaviour((-0.02, 0.02)), 5, 2)
+    a1, _ = _actions(ExperimentBehaviour((-0.02, 0.02), redraw_cycles=5), 5, 2)
+    np.testing.assert_array_equal(a0[:1], a1[:1])
+
+
+def test_random_walk_stays_in_range_and_moves():
+    lo, hi = -0.02, 0.02
+    _, ms = _actions(ExperimentBehaviour((lo, hi), walk_frac=0.2), 2000, 3)
+    m = np.array(ms)
+    assert m.min() >= lo and m.max() <= hi
+    steps = np.diff(m, axis=0)
+    inside = (np.abs(m[1:]) < 0.015) & (np.abs(m[:-1]) < 0.015)  # away from the reflecting ends
+    assert abs(steps[inside].std() / (0.2 * 0.02) - 1) < 0.1  # step sigma = w x half-width
+    assert np.ptp(m, axis=0).min() > 0.02  # it explores the range within one episode
+
+
+def test_both_variations_refused():
+    with pytest.raises(CdprlError, match="m_redraw_cycles and m_walk_frac"):
+        ExperimentBehaviour((-0.02, 0.02), redraw_cycles=5, walk_frac=0.1)
