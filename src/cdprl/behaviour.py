@@ -7,7 +7,10 @@ quantities only (the behaviour policies are open loop in the state):
   per episode on ``m_range`` and eta drawn per action on [-eta, eta];
 * experiment, eq. (15): act_j = m_j dx_j + eta_j per axis j, with dx the reference displacement over the
   action cycle [m], m_j per episode on ``m_range`` and eta_j per action on [-f m_j dx_j, f m_j dx_j]
-  (f = ``eta_frac``); no behaviour action on a homing segment.
+  (f = ``eta_frac``); no behaviour action on a homing segment. Beyond the paper (exploration that varies
+  within an episode): ``redraw_cycles`` = N > 0 redraws m every N action cycles; ``walk_frac`` = w > 0
+  lets m follow a random walk, m += N(0, (w h)^2) per cycle (h the half-width of ``m_range``), reflected
+  at the range's ends.
 
 "Truncated distribution" [32]: a normal centred on the interval with sigma = ``sigma_frac`` x half-width,
 truncated to the interval (or uniform), sampled by inverse CDF from the episode's generator:
@@ -83,13 +86,43 @@ class SimBehaviour(_Behaviour):
 
 @dataclass
 class ExperimentBehaviour(_Behaviour):
-    """Eq. (15): act_j = m_j dx_j + eta_j, eta_j on [-f m_j dx_j, f m_j dx_j]; zero on homing segments."""
+    """Eq. (15): act_j = m_j dx_j + eta_j, eta_j on [-f m_j dx_j, f m_j dx_j]; zero on homing segments.
+
+    ``redraw_cycles`` / ``walk_frac``: m varies within the episode (module docstring); 0 = eq. (15).
+    """
 
     eta_frac: float = 0.1
+    redraw_cycles: int = 0
+    walk_frac: float = 0.0
     m_size = 3
+
+    def __post_init__(self) -> None:
+        if self.redraw_cycles < 0 or self.walk_frac < 0 or (self.redraw_cycles and self.walk_frac):
+            raise CdprlError(
+                "collect.experiment: m_redraw_cycles and m_walk_frac must be >= 0 and not both set "
+                f"(got {self.redraw_cycles}, {self.walk_frac})"
+            )
+
+    def reset(self, rng: np.random.Generator) -> None:
+        super().reset(rng)
+        self.cycle = 0
+
+    def _vary_m(self) -> None:
+        """The within-episode change of m before cycle ``self.cycle`` (drawn after that cycle's eta)."""
+        if self.redraw_cycles and self.cycle % self.redraw_cycles == 0 and self.cycle:
+            self.m = self.draw(*self.m_range, self.m_size)
+        elif self.walk_frac:
+            lo, hi = self.m_range
+            step = self.rng.normal(0.0, self.walk_frac * 0.5 * (hi - lo), self.m_size)
+            m = self.m + step
+            m = np.where(m > hi, 2 * hi - m, m)  # reflect at the ends (a step is far below the width)
+            self.m = np.clip(np.where(m < lo, 2 * lo - m, m), lo, hi)
 
     def __call__(self, acc_ref: np.ndarray, dx_ref: np.ndarray, homing: bool) -> np.ndarray:
         xi = self.draw(-self.eta_frac, self.eta_frac, 3)
+        if self.redraw_cycles or self.walk_frac:
+            self._vary_m()
+            self.cycle += 1
         if homing:
             return np.zeros(3)
         base = self.m * np.asarray(dx_ref[:3], float)

@@ -255,6 +255,8 @@ def check_consistency(cfg: dict[str, Any], source: str = "config") -> None:
             )
         if e["m_range"][0] > e["m_range"][1]:
             fail("collect.experiment.m_range", f"low {e['m_range'][0]} exceeds high {e['m_range'][1]}")
+        if e["m_redraw_cycles"] and e["m_walk_frac"]:
+            fail("collect.experiment.m_walk_frac", "set either m_redraw_cycles or m_walk_frac, not both")
     tr = cfg.get("trajectories")
     if tr is not None and col is not None:
         for kind in ("linear", "circular"):

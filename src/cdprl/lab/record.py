@@ -166,6 +166,8 @@ def record_shard(
         cfg["collect"]["distribution"],
         cfg["collect"]["truncnorm_sigma_frac"],
         eta_frac=float(c["eta_frac"]),
+        redraw_cycles=int(c["m_redraw_cycles"]),
+        walk_frac=float(c["m_walk_frac"]),
     )
 
     def factory(o: LabObservation):
