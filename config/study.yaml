@@ -1,0 +1,111 @@
+# The learned-compensation study: the hypotheses about why the experiment policy loses to open loop on
+# the lab twin, each run as an overlay over config/quick.yaml (own outdir, seeds 0-4), with the
+# prediction written before its run. `cdprl study` reads each run's lab table (test line) and states
+# whether the measured DRL / open-loop end-point ratio fell inside the predicted interval.
+# Predictions are written from the diagnosis of the quick run (3 seeds: DRL 20.2 mm, open loop 15.4,
+# calibrated 0.86; the policy compensates in the wrong direction; beta 20 once gave 13.4) and from the
+# mechanism each hypothesis names; they are not edited after the run.
+base: config/quick.yaml
+rows:
+  - id: H0
+    overlay: config/ablations/h0_baseline.yaml
+    change: quick profile unchanged (policy without the action to be performed; critics see all 30 values)
+    prediction: >-
+      as the 3-seed run: worse than open loop, the policy clones the episodes' m
+    end_ratio: [1.1, 1.6]
+  - id: H1a
+    overlay: config/ablations/h1_critics_blind.yaml
+    change: critics without the encoders and the action to be performed (they cannot read m); policy as H0
+    prediction: >-
+      the advantages now rank the episodes by their m, but the policy still reads m from the encoders
+      and clones each episode at its own states: at most a partial gain
+    end_ratio: [0.6, 1.3]
+  - id: H1b
+    overlay: config/designs/reference_velocity.yaml
+    change: >-
+      policy and critics see only the reference at completion and the cable velocities (enc_delta);
+      neither can read m
+    prediction: >-
+      every state holds the whole range of m, the advantage picks the best-compensating m, and the policy
+      moves to it: at most half of open loop's end-point error
+    end_ratio: [0.0, 0.5]
+  - id: H1c
+    overlay: config/ablations/h1_actor_blind.yaml
+    change: policy sees only the reference and the cable velocities; critics see all 30 values (as H0)
+    prediction: >-
+      the critics read m, advantages ~ 0, the weights ~ 1: the blind policy clones the average behaviour
+      (m ~ 0), i.e. about open loop
+    end_ratio: [0.85, 1.15]
+  - id: H2-walk
+    overlay: config/ablations/h2_walk.yaml
+    change: eq. (15) with m as a random walk within the episode (step 0.1 x half-width per cycle)
+    prediction: >-
+      states now hold several actions, so the critics can rank them; the policy still sees the encoders
+      and part of the gain is lost to cloning: better than H0, not half of open loop
+    end_ratio: [0.5, 1.1]
+  - id: H2-N1
+    overlay: config/ablations/h2_redraw1.yaml
+    change: eq. (15) with m redrawn every action cycle
+    prediction: >-
+      the cumulative compensation averages out (it spreads as sqrt of the cycles), the data hardly
+      contain the compensated states: about open loop
+    end_ratio: [0.8, 1.2]
+  - id: H2-N5
+    overlay: config/ablations/h2_redraw5.yaml
+    change: eq. (15) with m redrawn every 5 action cycles (0.2 s)
+    prediction: between N1 and N25
+    end_ratio: [0.6, 1.2]
+  - id: H2-N25
+    overlay: config/ablations/h2_redraw25.yaml
+    change: eq. (15) with m redrawn every 25 action cycles (1 s)
+    prediction: as the random walk
+    end_ratio: [0.5, 1.2]
+  - id: H3-IQL
+    overlay: config/ablations/h3_d3rlpy_iql.yaml
+    change: the same data through d3rlpy's IQL
+    prediction: the failure is the data's, not this IQL's: as H0
+    end_ratio: [1.0, 1.7]
+  - id: H3-TD3BC
+    overlay: config/ablations/h3_d3rlpy_td3bc.yaml
+    change: the same data through d3rlpy's TD3+BC
+    prediction: >-
+      it maximises Q over actions, so it can leave the data's actions, but Q reads m like IQL's: no better
+      than open loop
+    end_ratio: [0.8, 1.8]
+  - id: H3-CQL
+    overlay: config/ablations/h3_d3rlpy_cql.yaml
+    change: the same data through d3rlpy's CQL
+    prediction: as TD3+BC
+    end_ratio: [0.8, 1.8]
+  - id: H4-beta20
+    overlay: config/ablations/h4_beta20.yaml
+    change: beta 20
+    prediction: sharper weights help a little (one seed gave 13.4 mm), still no halving
+    end_ratio: [0.7, 1.2]
+  - id: H4-beta1
+    overlay: config/ablations/h4_beta1.yaml
+    change: beta 1
+    prediction: closer to behaviour cloning: worse than H0 or as H0
+    end_ratio: [1.1, 1.7]
+  - id: H4-tau0.95
+    overlay: config/ablations/h4_expectile095.yaml
+    change: expectile 0.95
+    prediction: V nearer the best action, but the advantages stay ~ 0 within a state: as H0
+    end_ratio: [0.9, 1.6]
+  - id: H4-tau0.7
+    overlay: config/ablations/h4_expectile07.yaml
+    change: expectile 0.7
+    prediction: as H0
+    end_ratio: [1.0, 1.6]
+  - id: H4-gamma0.9
+    overlay: config/ablations/h4_discount09.yaml
+    change: discount 0.9
+    prediction: a shorter horizon does not give the critics m-free states: as H0
+    end_ratio: [0.9, 1.6]
+  - id: H5-250ep
+    overlay: config/ablations/h5_250episodes.yaml
+    change: 250 recorded episodes (the paper's count) instead of 30, same steps
+    prediction: >-
+      more episodes of the same per-episode exploration add no within-state contrast (the paper-scale
+      single seed ended at 26.9 mm): as H0 or worse
+    end_ratio: [1.0, 1.9]
