@@ -63,7 +63,7 @@ rows:
   - id: H3-IQL
     overlay: config/ablations/h3_d3rlpy_iql.yaml
     change: the same data through d3rlpy's IQL
-    prediction: the failure is the data's, not this IQL's: as H0
+    prediction: "the failure is the data's, not this IQL's: as H0"
     end_ratio: [1.0, 1.7]
   - id: H3-TD3BC
     overlay: config/ablations/h3_d3rlpy_td3bc.yaml
@@ -85,12 +85,12 @@ rows:
   - id: H4-beta1
     overlay: config/ablations/h4_beta1.yaml
     change: beta 1
-    prediction: closer to behaviour cloning: worse than H0 or as H0
+    prediction: "closer to behaviour cloning: worse than H0 or as H0"
     end_ratio: [1.1, 1.7]
   - id: H4-tau0.95
     overlay: config/ablations/h4_expectile095.yaml
     change: expectile 0.95
-    prediction: V nearer the best action, but the advantages stay ~ 0 within a state: as H0
+    prediction: "V nearer the best action, but the advantages stay ~ 0 within a state: as H0"
     end_ratio: [0.9, 1.6]
   - id: H4-tau0.7
     overlay: config/ablations/h4_expectile07.yaml
@@ -100,7 +100,7 @@ rows:
   - id: H4-gamma0.9
     overlay: config/ablations/h4_discount09.yaml
     change: discount 0.9
-    prediction: a shorter horizon does not give the critics m-free states: as H0
+    prediction: "a shorter horizon does not give the critics m-free states: as H0"
     end_ratio: [0.9, 1.6]
   - id: H5-250ep
     overlay: config/ablations/h5_250episodes.yaml
