@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "runs": ("cdprl.commands.runs", "index and diff runs"),
     "bench": ("cdprl.commands.bench", "benchmarks: kinematics | plant | collect | iql | lab"),
     "diagnose": ("cdprl.commands.diagnose", "diagnostics: bc (filtered behaviour cloning in closed loop)"),
+    "study": ("cdprl.commands.study", "the learned-compensation study: hypothesis table and figure"),
 }
 
 

@@ -294,3 +294,21 @@ def all_targets():
         *lab_targets(),
         *figure_targets(),
     ]
+
+
+# ---- the learned-compensation study (cdprl study; config/study.yaml) --------------------------------
+STUDY_REGISTRY = "config/study.yaml"
+
+
+def study_tables():
+    """The lab and generalisation tables of the study's runs that exist now (each run is its own
+    overlay with its own outdir; runs not made yet are listed as "not run")."""
+    from cdprl.study import load_registry
+
+    out = []
+    for row in load_registry(STUDY_REGISTRY):
+        for name in ("lab_table.csv", "generalisation.csv"):
+            p = os.path.join(row["outdir"], "tables", name)
+            if os.path.exists(p):
+                out.append(p)
+    return out

@@ -173,3 +173,32 @@ rule runs_index:
         outdir=lambda wc, output: os.path.dirname(output.runs),
     shell:
         "cdprl runs index --outdir {params.outdir} --out {output.runs} > {log} 2>&1"
+
+
+rule design_ablations:
+    input:
+        registry=STUDY_REGISTRY,
+        tables=lambda wc: study_tables(),
+        src=SRC_FILES,
+    output:
+        csv=f"{OUT}/tables/design_ablations.csv",
+        md=report(
+            f"{OUT}/tables/design_ablations.md",
+            caption="../report/design_ablations.rst",
+            category="Tables",
+        ),
+        fig=report(
+            f"{OUT}/figures/fig_design_ablations.png",
+            caption="../report/design_ablations.rst",
+            category="Figures",
+        ),
+    log:
+        f"{OUT}/logs/figures/design_ablations.log",
+    conda:
+        CONDA_ENV
+    params:
+        outdir=lambda wc, output: os.path.dirname(output.csv),
+        fig=lambda wc, output: output.fig.removesuffix(".png"),
+    shell:
+        "cdprl study --registry {input.registry} --outdir {params.outdir:q} --figure {params.fig:q}"
+        " > {log:q} 2>&1"

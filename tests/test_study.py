@@ -1,0 +1,126 @@
+"""The study table: registry validation, ratios and verdicts on hand-made lab tables, the figure."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from cdprl.errors import CdprlError
+from cdprl.figures import render
+from cdprl.figures.datafile import write_csv
+from cdprl.lab.claims import LAB_COLUMNS
+from cdprl.study import gen_lab_ratio, load_registry, study_rows, write_study
+
+GEN = (
+    "branch",
+    "controller",
+    "policy",
+    "seed",
+    "trajectory",
+    "payload_rel",
+    "end_mm",
+    "rms_mm",
+    "max_mm",
+    "terminated",
+)
+
+
+def _run(root: Path, name: str, drl=(6.0, 1.0), ol=(15.0, 0.0), drl_rms=8.0, ol_rms=10.0) -> str:
+    out = f"results/{name}"
+    (root / "ov").mkdir(exist_ok=True)
+    (root / "ov" / f"{name}.yaml").write_text(f"outdir: {out}\nseeds: [0, 1, 2, 3, 4]\n")
+    rows = [
+        ("open_loop", "end_mm", 5, ol[0], ol[1], ""),
+        ("open_loop", "rms_mm", 5, ol_rms, 0.0, ""),
+        ("calibrated", "end_mm", 5, 1.5, 0.0, ""),
+        ("drl", "end_mm", 5, drl[0], drl[1], ""),
+        ("drl", "rms_mm", 5, drl_rms, 0.5, ""),
+    ]
+    write_csv(root / out / "tables" / "lab_table.csv", LAB_COLUMNS, rows)
+    return f"ov/{name}.yaml"
+
+
+def _registry(root: Path, rows: list[dict]) -> Path:
+    import yaml
+
+    p = root / "study.yaml"
+    p.write_text(yaml.safe_dump({"rows": rows}))
+    return p
+
+
+def _row(id_, overlay, lo, hi):
+    return {"id": id_, "overlay": overlay, "change": "c", "prediction": "p", "end_ratio": [lo, hi]}
+
+
+def test_ratios_verdicts_and_not_run(tmp_path):
+    a = _run(tmp_path, "a", drl=(6.0, 1.0))  # ratio 0.4, upper 7 / 15 = 0.467: halves
+    b = _run(tmp_path, "b", drl=(7.0, 1.0))  # ratio 0.467, upper 0.533: does not halve
+    c = _run(tmp_path, "c", drl=(6.0, 1.0), drl_rms=12.0)  # path RMS above open loop's: does not halve
+    (tmp_path / "ov" / "d.yaml").write_text("outdir: results/d\n")  # never run
+    reg = _registry(
+        tmp_path,
+        [
+            _row("A", a, 0.0, 0.5),
+            _row("B", b, 0.0, 0.3),
+            _row("C", c, 0.3, 0.5),
+            _row("D", "ov/d.yaml", 0, 1),
+        ],
+    )
+    rows = {r["id"]: r for r in study_rows(load_registry(reg, tmp_path), tmp_path)}
+    assert rows["A"]["end_ratio"] == pytest.approx(0.4) and rows["A"]["end_ratio_hi"] == pytest.approx(7 / 15)
+    assert (rows["A"]["held"], rows["A"]["halves"]) == (1, 1)
+    assert (rows["B"]["held"], rows["B"]["halves"]) == (0, 0)
+    assert (rows["C"]["held"], rows["C"]["halves"]) == (1, 0)
+    assert rows["D"]["status"] == "not run" and rows["D"]["end_ratio"] == ""
+    write_study(list(rows.values()), tmp_path / "t.csv", tmp_path / "t.md")
+    md = (tmp_path / "t.md").read_text()
+    assert "| D | c | p | 0-1 | not run |" in md and "did not hold" in md
+    assert render("fig_design_ablations", tmp_path / "t.csv", tmp_path / "fig")[0].is_file()
+
+
+def test_generalisation_ratio_counts_terminated_as_failure(tmp_path):
+    rows = [
+        ("lab", "open_loop", "", 0, "l1", 0.0, 10.0, 5, 12, 0),
+        ("lab", "open_loop", "", 0, "l1", 0.4, 20.0, 5, 12, 0),
+        ("lab", "drl", "experiment", 0, "l1", 0.0, 4.0, 3, 5, 0),
+        ("lab", "drl", "experiment", 1, "l1", 0.0, 6.0, 3, 5, 0),
+        ("lab", "drl", "experiment", 0, "l1", 0.4, 10.0, 3, 5, 0),
+        ("sim", "drl", "linear", 0, "s1", 0.0, 100.0, 3, 5, 0),  # other branch: ignored
+    ]
+    p = tmp_path / "generalisation.csv"
+    write_csv(p, GEN, rows)
+    ratio, pairs, dead = gen_lab_ratio(p)
+    assert (pairs, dead) == (2, 0) and ratio == pytest.approx((5 / 10 + 10 / 20) / 2)
+    write_csv(p, GEN, [*rows, ("lab", "drl", "experiment", 1, "l1", 0.4, float("nan"), 3, 5, 1)])
+    ratio, pairs, dead = gen_lab_ratio(p)
+    assert dead == 1 and math.isinf(ratio)
+
+
+@pytest.mark.parametrize(
+    "rows, match",
+    [
+        ([], "non-empty list 'rows'"),
+        ([{"id": "A", "overlay": "x.yaml"}], r"rows\[0\]: missing change, prediction, end_ratio"),
+        ([_row("A", "ov/a.yaml", 0.6, 0.2)], r"rows\[0\]\.end_ratio: must be \[lo, hi\]"),
+        ([_row("A", "ov/a.yaml", 0, 1), _row("A", "ov/a.yaml", 0, 1)], r"rows\[1\]\.id: 'A' occurs twice"),
+        ([_row("A", "ov/none.yaml", 0, 1)], "none.yaml: cannot read the overlay"),
+    ],
+)
+def test_bad_registry_one_line(tmp_path, rows, match):
+    _run(tmp_path, "a")
+    with pytest.raises(CdprlError, match=match):
+        load_registry(_registry(tmp_path, rows), tmp_path)
+
+
+def test_overlay_without_outdir(tmp_path):
+    (tmp_path / "o.yaml").write_text("seeds: [0]\n")
+    with pytest.raises(CdprlError, match="must set its own 'outdir'"):
+        load_registry(_registry(tmp_path, [_row("A", "o.yaml", 0, 1)]), tmp_path)
+
+
+def test_the_repository_registry_parses():
+    rows = load_registry("config/study.yaml")
+    assert {"H0", "H1b"} <= {r["id"] for r in rows}
+    assert all(r["outdir"].startswith("results/") for r in rows)
