@@ -86,3 +86,42 @@ def test_replay_branch_gives_the_emulated_dataset(ci_run, tmp_path):
     ours, theirs = read_dataset(out / "lab" / "dataset.h5"), read_dataset(ci_run / "lab" / "dataset.h5")
     assert ours.content_hash == theirs.content_hash
     assert ours.n > 0 and ours.n_episodes == len(rows)
+
+
+def _jobs_after_touch(ci_run: Path, rel: str) -> set[str]:
+    """Rules `snakemake -n` plans on the finished CI run after ``rel``'s mtime moves into the future
+    (restored afterwards, so the run stays up to date for the other tests)."""
+    import re
+    import time
+
+    path = ROOT / rel
+    st = path.stat()
+    os.utime(path, (st.st_atime, time.time() + 60))
+    try:
+        cmd = [str(BIN / "snakemake"), "-n", "--configfile", "config/ci.yaml", "--config", f"outdir={ci_run}"]
+        res = subprocess.run(
+            cmd, cwd=ROOT, capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL
+        )
+    finally:
+        os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    return set(re.findall(r"(?m)^rule (\w+):", res.stdout)) - {"all"}
+
+
+@pytest.mark.slow
+def test_rules_rerun_only_for_the_code_they_run(ci_run):
+    """Each rule's source input is the import closure of its command (cdprl.codedeps)."""
+    assert _jobs_after_touch(ci_run, "src/cdprl/figures/fig9_returns.py") == {"fig9_returns"}
+    after_iql = _jobs_after_touch(ci_run, "src/cdprl/iql.py")
+    assert {"train_sim", "train_experiment", "eval_policy", "lab_evaluate"} <= after_iql
+    assert not after_iql & {
+        "robot",
+        "collect_shard",
+        "sim_dataset",
+        "lab_record",
+        "lab_dataset",
+        "eval_baseline",
+    }
+    after_plant = _jobs_after_touch(ci_run, "src/cdprl/plant.py")
+    assert {"collect_shard", "lab_record", "eval_baseline"} <= after_plant
+    assert not after_plant & {"robot", "fig2_robot", "fig7_trajectories", "train_sim", "train_experiment"}

@@ -4,7 +4,7 @@
 rule collect_shard:
     input:
         robots=robot_files(),
-        src=SRC_FILES,
+        src=code("cdprl.commands.collect"),
         lock=LOCK,
     output:
         f"{OUT}/sim/shards/{{kind}}_{{shard}}.h5",
@@ -28,7 +28,7 @@ rule collect_shard:
 rule sim_dataset:
     input:
         shards=dataset_shards,
-        src=SRC_FILES,
+        src=code("cdprl.commands.collect"),
     output:
         f"{OUT}/sim/datasets/{{dataset}}.h5",
     log:

@@ -7,7 +7,9 @@ import sys
 from glob import glob
 from pathlib import Path
 
+from cdprl.codedeps import closure
 from cdprl.config import ConfigError, load_config, locate_key, subset
+from cdprl.figures import FIGURES
 from cdprl.trajectory import trajectory_names
 
 
@@ -40,8 +42,20 @@ shell.prefix(
 CONDA_ENV = "../../envs/cdprl.yaml"  # conda: for users with --sdm conda; ignored otherwise (pip lock)
 
 OUT = config["outdir"].rstrip("/")
-# imports are untracked by snakemake: every rule whose output depends on code lists these as input
-SRC_FILES = sorted(glob("src/cdprl/**/*.py", recursive=True))
+# imports are untracked by snakemake: every rule lists the source files of the command it runs as input,
+# the import closure of its entry points computed from the package (cdprl.codedeps)
+
+
+def code(*entries):
+    """Source files of a rule whose command enters the package at ``entries`` (cdprl.codedeps)."""
+    return closure("src", ["cdprl.cli", *entries])
+
+
+def figure_code(name):
+    """Source files of ``cdprl figures NAME`` / ``python -m cdprl.figures NAME``."""
+    return code("cdprl.commands.figures:main", "cdprl.figures.__main__", FIGURES[name])
+
+
 LOCK = "envs/requirements.txt"
 SEEDS = list(config["seeds"])
 

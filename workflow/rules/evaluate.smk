@@ -5,7 +5,7 @@
 rule eval_baseline:
     input:
         robots=robot_files(),
-        src=SRC_FILES,
+        src=code("cdprl.commands.evaluate"),
         lock=LOCK,
     output:
         metrics=f"{OUT}/sim/eval/{{controller}}.csv",
@@ -31,7 +31,7 @@ rule eval_policy:
         policy=rules.train_sim.output.policy,
         sidecar=rules.train_sim.output.sidecar,
         robots=robot_files(),
-        src=SRC_FILES,
+        src=code("cdprl.commands.evaluate"),
         lock=LOCK,
     output:
         metrics=f"{OUT}/sim/eval/drl_{{policy}}_seed{{seed}}.csv",

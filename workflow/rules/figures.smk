@@ -6,7 +6,7 @@ rule fig8_policies:
     input:
         series=fig8_series(),
         metrics=fig8_metrics(),
-        src=SRC_FILES,
+        src=lambda wc: figure_code(wc.fig8),
     output:
         png=report(
             f"{OUT}/figures/{{fig8}}.png",
@@ -36,7 +36,7 @@ rule fig8_policies:
 rule fig9_returns:
     input:
         logs=training_logs(),
-        src=SRC_FILES,
+        src=figure_code("fig9_returns"),
     output:
         png=report(
             f"{OUT}/figures/fig9_returns.png",
@@ -63,7 +63,7 @@ rule fig9_returns:
 rule fig_lab:
     input:
         inputs=lab_figure_inputs,
-        src=SRC_FILES,
+        src=lambda wc: figure_code(wc.labfig),
     output:
         png=report(
             f"{OUT}/figures/{{labfig}}.png",
@@ -92,7 +92,7 @@ rule fig_lab:
 rule lab_table:
     input:
         lab_metrics=lab_eval_files(),
-        src=SRC_FILES,
+        src=code("cdprl.commands.figures:main,_tables"),
     output:
         csv=f"{OUT}/tables/lab_table.csv",
         md=report(
@@ -118,7 +118,7 @@ rule tables:
         sidecars=policy_sidecars(),
         lab_metrics=lab_eval_files(),
         lab_logs=experiment_logs(),
-        src=SRC_FILES,
+        src=code("cdprl.commands.figures:main,_tables"),
     output:
         results=f"{OUT}/tables/results_table.csv",
         results_md=report(
@@ -160,7 +160,7 @@ rule runs_index:
         evals=evaluate_targets(),
         sidecars=policy_sidecars(),
         logs=training_logs(),
-        src=SRC_FILES,
+        src=code("cdprl.commands.runs"),
     output:
         runs=f"{OUT}/runs.csv",
     log:
@@ -179,7 +179,7 @@ rule design_ablations:
     input:
         registry=STUDY_REGISTRY,
         tables=lambda wc: study_tables(),
-        src=SRC_FILES,
+        src=code("cdprl.commands.study", "cdprl.figures.fig_design_ablations"),
     output:
         csv=f"{OUT}/tables/design_ablations.csv",
         md=report(

@@ -6,7 +6,7 @@
 rule lab_record:
     input:
         robots=robot_files(),
-        src=SRC_FILES,
+        src=code("cdprl.commands.lab:_record,_config"),
         lock=LOCK,
     output:
         directory(f"{OUT}/lab/{{recset}}/shard{{shard}}"),
@@ -33,7 +33,7 @@ rule lab_record:
 rule lab_dataset:
     input:
         recordings=lab_recordings(),
-        src=SRC_FILES,
+        src=code("cdprl.commands.lab:_dataset,_config"),
     output:
         dataset=f"{OUT}/lab/dataset.h5",
         report=f"{OUT}/lab/match_report.csv",
@@ -53,7 +53,7 @@ rule lab_dataset:
 rule train_experiment:
     input:
         dataset=f"{OUT}/lab/dataset.h5",
-        src=SRC_FILES,
+        src=code("cdprl.commands.train"),
         lock=LOCK,
     output:
         policy=f"{OUT}/lab/policies/experiment/seed{{seed}}/policy.safetensors",
@@ -81,7 +81,7 @@ rule lab_evaluate:
     input:
         policy=lambda wc: lab_eval_policy(wc.controller, wc.seed),
         robots=robot_files(),
-        src=SRC_FILES,
+        src=code("cdprl.commands.lab:_evaluate,_config"),
     output:
         metrics=f"{OUT}/lab/eval/{{controller}}/seed{{seed}}/metrics.json",
         series=f"{OUT}/lab/eval/{{controller}}/seed{{seed}}/series.csv",

@@ -4,7 +4,7 @@
 rule robot:
     input:
         robots=robot_files(),
-        src=SRC_FILES,
+        src=code("cdprl.commands.robot"),
         lock=LOCK,
     output:
         feasibility=f"{OUT}/robot/feasibility.json",
@@ -28,7 +28,7 @@ rule robot:
 rule fig2_robot:
     input:
         data=rules.robot.output.fig2_data,
-        src=SRC_FILES,
+        src=figure_code("fig2_robot"),
     output:
         png=report(
             f"{OUT}/figures/fig2_robot.png",
@@ -54,7 +54,7 @@ rule fig2_robot:
 rule fig7_trajectories:
     input:
         data=rules.robot.output.fig7_data,
-        src=SRC_FILES,
+        src=figure_code("fig7_trajectories"),
     output:
         png=report(
             f"{OUT}/figures/fig7_trajectories.png",

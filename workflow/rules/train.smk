@@ -5,7 +5,7 @@
 rule train_sim:
     input:
         dataset=lambda wc: f"{OUT}/sim/datasets/{policy_dataset(wc.policy)}.h5",
-        src=SRC_FILES,
+        src=code("cdprl.commands.train"),
         lock=LOCK,
     output:
         policy=f"{OUT}/sim/policies/{{policy}}/seed{{seed}}/policy.safetensors",
