@@ -6,6 +6,7 @@ Output directory::
     checkpoint.json                last good checkpoint: epoch, step, tensor file + sha256, state layout
     checkpoints/epoch_NNNN.safetensors   weights, Adam moments, RNG states of that checkpoint
     policy.safetensors, policy.json      the final policy (cdprl.policy)
+    critics.safetensors, critics.json    the final online Q1, Q2 and V (cdprl.critics)
 
 Determinism: ``torch.set_num_threads(config.threads)`` and ``torch.use_deterministic_algorithms(True)`` during
 training; the same seed, data and thread count give the same bits, and resuming from a checkpoint gives the
@@ -30,6 +31,7 @@ from safetensors.torch import load_file, save_file
 from torch import Tensor
 from tqdm import tqdm
 
+from cdprl.critics import save_critics
 from cdprl.dataset import Dataset, read_dataset
 from cdprl.errors import CdprlError
 from cdprl.io import atomic_path, sha256_file, write_json_atomic, write_text_atomic
@@ -76,6 +78,7 @@ class Data:
 
     def __init__(self, ds: Dataset, config: IQLConfig) -> None:
         self.obs_dim, self.act_dim, self.n = ds.obs_dim, ds.act_dim, ds.n
+        self.source = {"path": str(ds.path), "content_hash": ds.content_hash, "n": ds.n}
         obs = torch.from_numpy(ds.observations).double()
         if config.normalize_observations:
             self.obs_mean, self.obs_std = observation_normalisation(obs, config.obs_norm_eps)
@@ -372,3 +375,4 @@ def _export(out: Path, iql: IQL, data: Data, ds: Dataset, config: IQLConfig) -> 
     }
     cols = torch.tensor(iql.actor_columns, dtype=torch.long)
     save_policy(out, iql.actor.state_dict(), iql.obs_mean[cols], iql.obs_std[cols], meta)
+    save_critics(out, iql, data, config)
