@@ -24,16 +24,20 @@ import csv
 import io
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from cdprl.errors import CdprlError
 from cdprl.io import write_json_atomic, write_text_atomic
 
+if TYPE_CHECKING:
+    from cdprl.dataset import Dataset
+
 __all__ = [
     "CONTROLLERS",
     "END_WINDOW_S",
+    "displacement_since_start",
     "estimates",
     "evaluate_testline",
     "fit_compensation",
@@ -46,17 +50,23 @@ END_WINDOW_S = 0.5  # end-point error: mean over the last 0.5 s of the hold (Vic
 AXES = ("x", "y", "z")
 
 
-def fit_compensation(dataset: str | os.PathLike) -> np.ndarray:
+def displacement_since_start(p_ref: np.ndarray, episode_ids: np.ndarray) -> np.ndarray:
+    """d (N, 3) [m]: the reference p_ref minus its value at the first transition of the row's episode
+    (episodes are contiguous blocks of ``episode_ids``)."""
+    first = np.r_[0, np.flatnonzero(np.diff(episode_ids)) + 1]
+    start = np.repeat(p_ref[first], np.diff(np.r_[first, episode_ids.shape[0]]), axis=0)
+    return p_ref - start
+
+
+def fit_compensation(dataset: str | os.PathLike | Dataset) -> np.ndarray:
     """m* (3,): per axis, the least-squares fit of the uncompensated error e0 = (p - p_ref) - act_cum
     (Vicon, from the dataset's infos) by -m* d, with d the reference displacement since the episode's
-    first transition; eq. (15)'s act_cum = m d then cancels it."""
-    from cdprl.dataset import read_dataset
+    first transition; eq. (15)'s act_cum = m d then cancels it. ``dataset``: a file or a read Dataset."""
+    from cdprl.dataset import Dataset, read_dataset
 
-    ds = read_dataset(dataset)
-    inf, ids = ds.infos, ds.episode_ids
-    first = np.r_[0, np.flatnonzero(np.diff(ids)) + 1]
-    start = np.repeat(inf["p_ref"][first], np.diff(np.r_[first, ids.shape[0]]), axis=0)
-    d = inf["p_ref"] - start
+    ds = dataset if isinstance(dataset, Dataset) else read_dataset(dataset)
+    inf = ds.infos
+    d = displacement_since_start(inf["p_ref"], ds.episode_ids)
     e0 = inf["p"] - inf["p_ref"] - inf["act_cum"]
     return -(e0 * d).sum(axis=0) / np.maximum((d * d).sum(axis=0), 1e-12)
 
