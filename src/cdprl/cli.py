@@ -23,7 +23,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "lab": ("cdprl.commands.lab", "hardware stage: record | match | dataset | evaluate"),
     "runs": ("cdprl.commands.runs", "index and diff runs"),
     "bench": ("cdprl.commands.bench", "benchmarks: kinematics | plant | collect | iql | lab"),
-    "diagnose": ("cdprl.commands.diagnose", "diagnostics: bc (filtered behaviour cloning in closed loop)"),
+    "diagnose": (
+        "cdprl.commands.diagnose",
+        "diagnostics: bc (filtered behaviour cloning in closed loop) | advantages (IQL's learning signal)",
+    ),
 }
 
 
