@@ -194,16 +194,20 @@ def test_episode_coefficients_recover_m():
     np.testing.assert_allclose(out["r2"][:, :2], 1.0)
 
 
-def test_testline_compensation_signs(tmp_path):
+def _series(path, comp_per_m: np.ndarray) -> None:
+    """A test-line-shaped series.csv: ref ramps (0,0,0) -> (0.5,1,1) m in 3 s, holds 1 s; comp = c ref."""
     t = np.linspace(0, 4, 401)
     ref = np.stack([0.5, 1.0, 1.0]) * np.clip(t / 3, 0, 1)[:, None]
-    m_star = np.array([0.01, -0.02, 0.005])
-    comp = ref * np.array([0.005, -0.02, -0.005])  # x: half of m*, y: m*, z: the wrong sign
     names = ["t_s", *(f"{p}_{a}_m" for p in ("ref", "comp") for a in "xyz")]
-    rows = np.column_stack([t, ref, comp])
-    (tmp_path / "series.csv").write_text(
+    rows = np.column_stack([t, ref, ref * comp_per_m])
+    path.write_text(
         ",".join(names) + "\n" + "\n".join(",".join(repr(float(v)) for v in r) for r in rows) + "\n"
     )
+
+
+def test_testline_compensation_signs(tmp_path):
+    m_star = np.array([0.01, -0.02, 0.005])
+    _series(tmp_path / "series.csv", np.array([0.005, -0.02, -0.005]))  # x: half of m*, y: m*, z: wrong sign
     out = compare_testline(tmp_path / "series.csv", m_star)
     x, y, z = out["axes"]
     assert x["end_ratio"] == pytest.approx(0.5) and y["end_ratio"] == pytest.approx(1.0)
@@ -232,8 +236,14 @@ def test_cli_json(tmp_path, capsys):
     rep = json.loads(capsys.readouterr().out)
     assert rep["dataset"]["n_samples"] == 200 and rep["episodes"]["m"]["m_defined"] == [6, 6, 6]
     assert rep["diversity"]["policy_input"]["columns"] == list(range(30))
-    assert cli_main(args) == 0
-    assert "AWR weights: ESS fraction" in capsys.readouterr().out
+    m_star = np.array(rep["episodes"]["m"]["m_star"])
+    _series(tmp_path / "series.csv", -m_star)
+    assert cli_main([*args, "--testline-series", str(tmp_path / "series.csv")]) == 0
+    text = capsys.readouterr().out
+    assert "AWR weights: ESS fraction" in text and "test line" in text
+    assert cli_main([*args, "--json", "--testline-series", str(tmp_path / "series.csv")]) == 0
+    axes = json.loads(capsys.readouterr().out)["testline"]["axes"]
+    assert [r["end_ratio"] for r in axes] == pytest.approx([-1, -1, -1])
     assert (
         cli_main(["diagnose", "advantages", "--dataset", str(tmp_path / "d.h5"), "--policy", str(tmp_path)])
         == 1

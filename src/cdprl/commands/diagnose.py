@@ -89,6 +89,10 @@ def _advantages(args: argparse.Namespace) -> int:
     cols = input_columns(load_policy(args.policy).meta["architecture"])
     rep = advantage_report(ds, critics, args.k, args.max_samples, cols)
     if args.testline_series is not None:
-        rep["testline"] = testline_compensation(args.testline_series, np.array(rep["episodes"]["m_star"]))
+        if rep["episodes"]["m"] is None:
+            raise CdprlError(f"{args.dataset}: no 'infos/act_cum', so no calibrated m* for --testline-series")
+        rep["testline"] = testline_compensation(
+            args.testline_series, np.array(rep["episodes"]["m"]["m_star"])
+        )
     print(json.dumps(jsonable(rep), indent=1, allow_nan=False) if args.json else format_report(rep))
     return 0
