@@ -127,3 +127,36 @@ def test_random_walk_stays_in_range_and_moves():
 def test_both_variations_refused():
     with pytest.raises(CdprlError, match="m_redraw_cycles and m_walk_frac"):
         ExperimentBehaviour((-0.02, 0.02), redraw_cycles=5, walk_frac=0.1)
+
+
+def test_trained_policy_and_critics_apply_the_features(tmp_path):
+    """Train with obs_features and per-network exclusions; the saved policy and critics, given raw
+    observations, reproduce the trained networks on the training-normalised extended observations."""
+    from cdprl.critics import load_critics
+    from cdprl.dataset import read_dataset, synthetic_dataset, write_dataset
+    from cdprl.iql import IQLConfig
+    from cdprl.policy import load_policy
+    from cdprl.training import Data, load_checkpoint, train
+
+    write_dataset(tmp_path / "d.h5", *synthetic_dataset(n_episodes=4, steps=40))
+    keep = [16, 17, 18, *range(30, 38)]
+    drop = tuple(i for i in range(38) if i not in keep)
+    cfg = IQLConfig(
+        hidden=(16, 16), epochs=1, steps_per_epoch=20, batch_size=32, eval_batch_size=32,
+        obs_features=("enc_delta",), actor_exclude_obs=drop, critic_exclude_obs=drop[:-3],
+    )  # fmt: skip
+    train(tmp_path / "d.h5", tmp_path / "run", cfg, progress=False)
+    ds = read_dataset(tmp_path / "d.h5")
+    data = Data(ds, cfg)
+    iql = IQL(data.obs_dim, data.act_dim, cfg)
+    load_checkpoint(tmp_path / "run", iql, torch.Generator())
+    assert data.obs_dim == 38 and iql.critic_columns == [*keep[:3], 27, 28, 29, *keep[3:]]
+    obs, act = ds.observations[:50], ds.actions[:50]
+    x = (torch.from_numpy(extend(obs, ["enc_delta"])) - data.obs_mean) / data.obs_std
+    with torch.no_grad():
+        mean = iql.actor(x[:, keep])
+        q, v = iql.q(x[:, iql.critic_columns], torch.from_numpy(act)), iql.v(x[:, iql.critic_columns])
+    np.testing.assert_allclose(load_policy(tmp_path / "run").act(obs), mean.numpy(), rtol=0, atol=1e-5)
+    got = load_critics(tmp_path / "run").values(obs, act)
+    np.testing.assert_allclose(got["q1"], q[0].numpy(), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(got["v"], v.numpy(), rtol=1e-5, atol=1e-5)

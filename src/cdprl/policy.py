@@ -64,12 +64,16 @@ class DeterministicActor(nn.Module):
         self.select = n_in < obs_dim and not self.features
         self.register_buffer("columns", torch.tensor(cols, dtype=torch.long), persistent=False)
 
-    def forward(self, obs: Tensor) -> Tensor:
+    def inputs(self, obs: Tensor) -> Tensor:
+        """Raw observations (N, obs_dim) → the network's normalised input (N, n_in)."""
         if self.features:
             obs = obs @ self.in_map
         elif self.select:
             obs = obs.index_select(-1, self.columns)
-        x = (obs - self.obs_mean) / self.obs_std
+        return (obs - self.obs_mean) / self.obs_std
+
+    def forward(self, obs: Tensor) -> Tensor:
+        x = self.inputs(obs)
         for layer in self.layers[:-1]:
             x = torch.relu(layer(x))
         return torch.tanh(self.layers[-1](x))
@@ -130,6 +134,12 @@ class Policy:
             raise CdprlError(f"policy: observations must have shape (N, {self.obs_dim}), got {obs.shape}")
         out = self.module(torch.from_numpy(np.ascontiguousarray(obs2))).numpy()
         return out[0] if single else out
+
+    @torch.no_grad()
+    def inputs(self, obs: np.ndarray) -> np.ndarray:
+        """obs (N, obs_dim) → the network's normalised input (N, n_in) float32 (diagnostics)."""
+        obs = np.ascontiguousarray(np.asarray(obs, dtype=np.float32))
+        return self.module.inputs(torch.from_numpy(obs)).numpy()
 
     def compensation_m(self, obs: np.ndarray) -> np.ndarray:
         """Position compensation in metres, act(obs) · action_scale_m (DESIGN §3: |act| < 0.3 mm)."""
