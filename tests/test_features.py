@@ -160,3 +160,23 @@ def test_trained_policy_and_critics_apply_the_features(tmp_path):
     got = load_critics(tmp_path / "run").values(obs, act)
     np.testing.assert_allclose(got["q1"], q[0].numpy(), rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(got["v"], v.numpy(), rtol=1e-5, atol=1e-5)
+
+
+def test_sim_behaviour_varies_m_like_the_experiment_one():
+    from cdprl.behaviour import SimBehaviour
+
+    acc = np.array([1.0, 2.0, 0.5])
+    b = SimBehaviour((0.0, 1.2e-4), redraw_cycles=3, eta=0.0)
+    b.reset(np.random.default_rng(4))
+    ms, acts = [b.m[0]], []
+    for _ in range(7):
+        acts.append(b(acc, None, False))
+        ms.append(b.m[0])  # m after call k = the m that call k used
+    assert ms[0] == ms[1] == ms[2] == ms[3] != ms[4] == ms[5] == ms[6] != ms[7]  # redrawn in calls 3 and 6
+    for k, a in enumerate(acts):
+        np.testing.assert_allclose(a, ms[k + 1] * acc, rtol=1e-15)
+    plain, varied = SimBehaviour((0.0, 1.2e-4)), SimBehaviour((0.0, 1.2e-4), walk_frac=0.0)
+    plain.reset(np.random.default_rng(5))
+    varied.reset(np.random.default_rng(5))
+    for _ in range(5):  # no variation: the same draws as eq. (14)
+        np.testing.assert_array_equal(plain(acc, None, False), varied(acc, None, False))

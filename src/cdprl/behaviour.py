@@ -58,12 +58,22 @@ def sample_truncated(
 
 @dataclass
 class _Behaviour:
-    """Shared: the per-episode coefficient m (``m_size`` values) and the truncated draws."""
+    """Shared: the coefficient m (``m_size`` values), drawn per episode and, with ``redraw_cycles`` or
+    ``walk_frac`` (module docstring; 0 = the paper), varied within it; the truncated draws."""
 
     m_range: tuple[float, float]
     dist: str = "truncnorm"
     sigma_frac: float = 0.5
+    redraw_cycles: int = 0
+    walk_frac: float = 0.0
     m_size = 1
+
+    def __post_init__(self) -> None:
+        if self.redraw_cycles < 0 or self.walk_frac < 0 or (self.redraw_cycles and self.walk_frac):
+            raise CdprlError(
+                "collect: m_redraw_cycles and m_walk_frac must be >= 0 and not both set "
+                f"(got {self.redraw_cycles}, {self.walk_frac})"
+            )
 
     def draw(self, lo: float, hi: float, size: int) -> np.ndarray:
         return sample_truncated(self.rng, lo, hi, size, self.dist, self.sigma_frac)
@@ -71,6 +81,21 @@ class _Behaviour:
     def reset(self, rng: np.random.Generator) -> None:
         self.rng = rng
         self.m = self.draw(*self.m_range, self.m_size)
+        self.cycle = 0
+
+    def vary_m(self) -> None:
+        """The within-episode change of m for the current action cycle (called after its noise draws;
+        no draw at all when neither variation is set, so eq. 14/15 keep their random streams)."""
+        if not (self.redraw_cycles or self.walk_frac):
+            return
+        if self.redraw_cycles and self.cycle % self.redraw_cycles == 0 and self.cycle:
+            self.m = self.draw(*self.m_range, self.m_size)
+        elif self.walk_frac:
+            lo, hi = self.m_range
+            m = self.m + self.rng.normal(0.0, self.walk_frac * 0.5 * (hi - lo), self.m_size)
+            m = np.where(m > hi, 2 * hi - m, m)  # reflect at the ends (a step is far below the width)
+            self.m = np.clip(np.where(m < lo, 2 * lo - m, m), lo, hi)
+        self.cycle += 1
 
 
 @dataclass
@@ -81,48 +106,20 @@ class SimBehaviour(_Behaviour):
 
     def __call__(self, acc_ref: np.ndarray, dx_ref: np.ndarray, homing: bool) -> np.ndarray:
         eta = self.draw(-self.eta, self.eta, 1)[0]
+        self.vary_m()
         return (1.0 + eta) * self.m[0] * np.asarray(acc_ref[:3], float)
 
 
 @dataclass
 class ExperimentBehaviour(_Behaviour):
-    """Eq. (15): act_j = m_j dx_j + eta_j, eta_j on [-f m_j dx_j, f m_j dx_j]; zero on homing segments.
-
-    ``redraw_cycles`` / ``walk_frac``: m varies within the episode (module docstring); 0 = eq. (15).
-    """
+    """Eq. (15): act_j = m_j dx_j + eta_j, eta_j on [-f m_j dx_j, f m_j dx_j]; zero on homing segments."""
 
     eta_frac: float = 0.1
-    redraw_cycles: int = 0
-    walk_frac: float = 0.0
     m_size = 3
-
-    def __post_init__(self) -> None:
-        if self.redraw_cycles < 0 or self.walk_frac < 0 or (self.redraw_cycles and self.walk_frac):
-            raise CdprlError(
-                "collect.experiment: m_redraw_cycles and m_walk_frac must be >= 0 and not both set "
-                f"(got {self.redraw_cycles}, {self.walk_frac})"
-            )
-
-    def reset(self, rng: np.random.Generator) -> None:
-        super().reset(rng)
-        self.cycle = 0
-
-    def _vary_m(self) -> None:
-        """The within-episode change of m before cycle ``self.cycle`` (drawn after that cycle's eta)."""
-        if self.redraw_cycles and self.cycle % self.redraw_cycles == 0 and self.cycle:
-            self.m = self.draw(*self.m_range, self.m_size)
-        elif self.walk_frac:
-            lo, hi = self.m_range
-            step = self.rng.normal(0.0, self.walk_frac * 0.5 * (hi - lo), self.m_size)
-            m = self.m + step
-            m = np.where(m > hi, 2 * hi - m, m)  # reflect at the ends (a step is far below the width)
-            self.m = np.clip(np.where(m < lo, 2 * lo - m, m), lo, hi)
 
     def __call__(self, acc_ref: np.ndarray, dx_ref: np.ndarray, homing: bool) -> np.ndarray:
         xi = self.draw(-self.eta_frac, self.eta_frac, 3)
-        if self.redraw_cycles or self.walk_frac:
-            self._vary_m()
-            self.cycle += 1
+        self.vary_m()
         if homing:
             return np.zeros(3)
         base = self.m * np.asarray(dx_ref[:3], float)

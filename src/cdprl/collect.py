@@ -124,7 +124,14 @@ def collect_shard(
     c = cfg["collect"][kind]
     bound = float(cfg["mdp"]["action_bound_m"])
     dist, frac = cfg["collect"]["distribution"], cfg["collect"]["truncnorm_sigma_frac"]
-    behaviour = SimBehaviour(tuple(c["m_range"]), dist, frac, eta=c["eta"])
+    behaviour = SimBehaviour(
+        tuple(c["m_range"]),
+        dist,
+        frac,
+        redraw_cycles=int(c["m_redraw_cycles"]),
+        walk_frac=float(c["m_walk_frac"]),
+        eta=c["eta"],
+    )
     controller = Controller(robot, "open_loop")
     timing = sim_timing(cfg, kind)
     plant_cls = plant_class(cfg)

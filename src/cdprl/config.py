@@ -241,6 +241,8 @@ def check_consistency(cfg: dict[str, Any], source: str = "config") -> None:
                 )
             if c["m_range"][0] > c["m_range"][1]:
                 fail(f"collect.{kind}.m_range", f"low {c['m_range'][0]} exceeds high {c['m_range'][1]}")
+            if c["m_redraw_cycles"] and c["m_walk_frac"]:
+                fail(f"collect.{kind}.m_walk_frac", "set either m_redraw_cycles or m_walk_frac, not both")
         e = col["experiment"]
         if not _multiple(e["dt_action"], e["dt_plc"]):
             fail(

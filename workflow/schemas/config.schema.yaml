@@ -71,6 +71,16 @@ $defs:
       dt_action: {$ref: "#/$defs/pos_time", default: 0.01, description: "action interval [s]"}
       m_range: {$ref: "#/$defs/range2", description: "eq. (14): m per episode on [low, high]"}
       eta: {type: number, minimum: 0, default: 0.03, description: "eq. (14): eta per action on [-eta, eta]"}
+      m_redraw_cycles:
+        description: "beyond eq. (14): m redrawn every N action cycles (0 = once per episode, the paper)"
+        type: integer
+        minimum: 0
+        default: 0
+      m_walk_frac:
+        description: "beyond eq. (14): m follows a random walk, step sigma = this x the half-width of m_range per action cycle (0 = off); exclusive with m_redraw_cycles"
+        type: number
+        minimum: 0
+        default: 0.0
       shards: {type: integer, minimum: 1, default: 1, description: dataset shards (parallel collect jobs)}
 
 properties:
