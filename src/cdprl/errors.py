@@ -6,3 +6,7 @@ class CdprlError(Exception):
 
     The CLI prints ``cdprl COMMAND: error: MESSAGE`` and exits 1, without a traceback.
     """
+
+
+class NonFiniteError(CdprlError):
+    """A NaN or infinite action or observation at a policy boundary (never passed on to the plant)."""

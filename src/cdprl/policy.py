@@ -26,7 +26,7 @@ from safetensors import SafetensorError, safe_open
 from safetensors.torch import save_file
 from torch import Tensor, nn
 
-from cdprl.errors import CdprlError
+from cdprl.errors import CdprlError, NonFiniteError
 from cdprl.io import atomic_path, sha256_file, write_json_atomic
 
 WEIGHTS, SIDECAR = "policy.safetensors", "policy.json"
@@ -91,6 +91,7 @@ class Policy:
     module: DeterministicActor
     meta: dict[str, Any]
     log_std: Tensor
+    source: str = "policy"  # the weights file it was loaded from (named in errors)
 
     @property
     def obs_dim(self) -> int:
@@ -106,18 +107,34 @@ class Policy:
 
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """obs (N, obs_dim) (or (obs_dim,)) → action (N, act_dim) float32 in [−1, 1]."""
+        """obs (N, obs_dim) (or (obs_dim,)) → action (N, act_dim) float32 in [−1, 1].
+
+        A non-finite observation or action raises :class:`NonFiniteError` naming :attr:`source` and the
+        observation row (step) ``i``: nothing non-finite leaves the policy.
+        """
         obs = np.asarray(obs, dtype=np.float32)
         single = obs.ndim == 1
         obs2 = obs[None] if single else obs
         if obs2.ndim != 2 or obs2.shape[1] != self.obs_dim:
             raise CdprlError(f"policy: observations must have shape (N, {self.obs_dim}), got {obs.shape}")
+        _check_finite(obs2, f"{self.source}: non-finite observation")
         out = self.module(torch.from_numpy(np.ascontiguousarray(obs2))).numpy()
+        _check_finite(out, f"{self.source}: non-finite action")
         return out[0] if single else out
 
     def compensation_m(self, obs: np.ndarray) -> np.ndarray:
         """Position compensation in metres, act(obs) · action_scale_m (DESIGN §3: |act| < 0.3 mm)."""
         return self.act(obs).astype(np.float64) * self.action_scale_m
+
+
+def _check_finite(x: np.ndarray, what: str) -> None:
+    """Raise :class:`NonFiniteError` ``what ... at observation step i of n`` for the first row of ``x``
+    (n, d) holding a NaN or an infinity."""
+    bad = ~np.isfinite(x).all(axis=1)
+    if bad.any():
+        i = int(np.argmax(bad))
+        vals = ", ".join(f"{float(v):.4g}" for v in x[i][~np.isfinite(x[i])][:3])
+        raise NonFiniteError(f"{what} ({vals}) at observation step {i} of {len(x)}")
 
 
 def save_policy(
@@ -212,7 +229,7 @@ def load_policy(path: str | os.PathLike) -> Policy:
     module = DeterministicActor(int(arch["obs_dim"]), int(arch["act_dim"]), tuple(arch["hidden"]), cols)
     module.load_state_dict({k: v for k, v in tensors.items() if k != "log_std"})
     module.eval()
-    return Policy(module=module, meta=meta, log_std=tensors["log_std"])
+    return Policy(module=module, meta=meta, log_std=tensors["log_std"], source=str(weights))
 
 
 # ----------------------------------------------------------------------------------------------- export

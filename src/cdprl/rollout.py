@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from cdprl.control import Controller, OpenLoopPath
-from cdprl.errors import CdprlError
+from cdprl.errors import CdprlError, NonFiniteError
 from cdprl.plant import ElasticPlant, PlantFailure, PlantState, Readings
 from cdprl.reality import TrueModel
 from cdprl.robot import Robot
@@ -187,6 +187,10 @@ def rollout(
     ``plant_cls``: the plant model (:class:`ElasticPlant`, or :class:`cdprl.ancf.FlexiblePlant`).
     ``scheduled``: decide every command before the episode (:class:`ReferencePolicy` or no policy, on a
     plant with ``run_schedule``); None: whenever possible, False: step by step (same result, slower).
+
+    A non-finite observation (before the policy sees it) or a non-finite action (before the clip to
+    ``action_bound`` and the plant) raises :class:`cdprl.errors.NonFiniteError` naming the trajectory and
+    the action cycle; a guard or solver failure instead ends the episode (``terminated``, ``reason``).
     """
     n_sub = chunks_per_action(timing)
     ref = sample(traj, timing.chunk)
@@ -230,13 +234,23 @@ def rollout(
     def decide(k: int, obs: np.ndarray | None) -> None:
         a = np.zeros(3)
         if policy is not None:
+            where = f"{traj.name}: action cycle {k} (t = {k * timing.dt_action:.3f} s)"
+            if obs is not None and not np.all(np.isfinite(obs)):
+                raise NonFiniteError(f"rollout {where}: non-finite observation, not passed to the policy")
             j0, j1 = at((k + timing.delay) * n_sub), at((k + timing.delay + 1) * n_sub)
             info = {
                 "acc_ref": ref.acc[j1],
                 "dx_ref": ref.pos[j1] - ref.pos[j0],
                 "homing": bool(ref.homing[j1]),
             }
-            a = np.minimum(np.maximum(np.asarray(policy(obs, info), float), -action_bound), action_bound)
+            try:
+                raw = np.asarray(policy(obs, info), float)
+            except NonFiniteError as exc:  # from the policy itself (cdprl.policy.Policy.act): add the cycle
+                raise NonFiniteError(f"{exc}; rollout {where}") from None
+            if not np.all(np.isfinite(raw)):  # np.minimum/np.maximum would pass a NaN on to the plant
+                vals = ", ".join(f"{v:.4g}" for v in np.ravel(raw))
+                raise NonFiniteError(f"rollout {where}: the policy returned a non-finite action ({vals})")
+            a = np.minimum(np.maximum(raw, -action_bound), action_bound)
         pending.append(a)
         act[k] = a
 

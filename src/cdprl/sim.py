@@ -28,7 +28,7 @@ import numpy as np
 
 from cdprl.collect import plant_class, plant_truth, sim_timing
 from cdprl.control import OpenLoopPath
-from cdprl.errors import CdprlError
+from cdprl.errors import CdprlError, NonFiniteError
 from cdprl.plant import ElasticPlant, PlantFailure, PlantState
 from cdprl.robot import load_robot
 from cdprl.rollout import (
@@ -143,10 +143,18 @@ class CdprEnv(gym.Env):
         return self._observe(s), self._info(s)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        """Decide act_k = action x bound, perform act_{k-delay} over one action cycle; see the module doc."""
+        """Decide act_k = action x bound, perform act_{k-delay} over one action cycle; see the module doc.
+
+        A non-finite action raises :class:`cdprl.errors.NonFiniteError` (the plant is not advanced)."""
         if self.plant is None or self.done:
             raise CdprlError("CdprEnv.step: call reset() first (episode over or not started)")
-        a = np.clip(np.asarray(action, dtype=float).reshape(3), -1.0, 1.0)
+        raw = np.asarray(action, dtype=float).reshape(3)
+        if not np.all(np.isfinite(raw)):  # np.clip would pass a NaN on to the plant
+            vals = ", ".join(f"{v:.4g}" for v in raw)
+            raise NonFiniteError(
+                f"CdprEnv.step: non-finite action ({vals}) at action cycle {self.k} of {self.traj.name}"
+            )
+        a = np.clip(raw, -1.0, 1.0)
         self.pending.append(a * self.bound)
         self.enc_prev = self.state_.encoders
         k, n = self.k, self.n_sub

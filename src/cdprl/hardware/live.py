@@ -13,7 +13,9 @@ Per action cycle k (scheduled at t0 + k * period on the injected clock):
 
 A link failure (ADS error or timeout) in 2. or 4. ends the run in a safe stop: the guard stops, one
 best-effort zero increment is sent, and no command is retried (increment and sequence number travel in
-one sum write, so the PLC has either latched the whole command or nothing of it).
+one sum write, so the PLC has either latched the whole command or nothing of it). So does a non-finite
+observation (the policy is not called) or a non-finite policy action (it is never written): the stop
+reason names the cycle.
 
 Timeline (paper §3.3, Fig. 6, eq. 11), per cycle: t_o = PLC cycle (1..20) within the action cycle at which
 the observation was taken (an observation after PLC cycle ``plc_cycle0`` + 20 j has t_o = 1; default: the
@@ -161,7 +163,8 @@ class LiveLoop:
             pass
 
     def run(self, n_cycles: int) -> LiveLog:
-        """Run ``n_cycles`` action cycles (stops early on a link failure or a policy exception)."""
+        """Run ``n_cycles`` action cycles (stops early on a link failure, a policy exception or a
+        non-finite observation or action)."""
         log, clk = LiveLog(), self.clock
         worker = _Worker(self.policy) if self.policy_time_s is None else None
         per_action = round(self.period_s / self.plc_dt_s)
@@ -187,6 +190,9 @@ class LiveLoop:
                 if self.plc_cycle0 is not None:
                     cycle0 = self.plc_cycle0
             obs = self.observation(sample, prev, last_action)
+            if not np.all(np.isfinite(obs)):
+                self._safe_stop(log, f"cycle {k}: non-finite observation, not passed to the policy")
+                break
             raw, held, reason = np.full(3, np.nan), False, ""
             if worker is None:
                 try:
@@ -209,6 +215,10 @@ class LiveLoop:
                     self._safe_stop(log, f"cycle {k}: policy failed: {type(exc).__name__}: {exc}")
                     break
             t_c = clk.now()
+            if not held and not np.all(np.isfinite(raw)):  # never written, not even as a hold
+                vals = ", ".join(f"{v:.4g}" for v in np.ravel(raw))
+                self._safe_stop(log, f"cycle {k}: the policy returned a non-finite action ({vals})")
+                break
             if held:
                 inc, flags = self.guard.hold(reason), (reason,)
             else:
