@@ -209,7 +209,14 @@ def test_calibration_fit_recovers_a_linear_error(tmp_path) -> None:
 
 
 def _metrics(controller: str, seed: int, end: float, rms: float) -> dict:
-    m = {"controller": controller, "seed": seed, "end_mm": end, "rms_mm": rms}
+    m = {
+        "controller": controller,
+        "seed": seed,
+        "terminated": False,
+        "reason": "",
+        "end_mm": end,
+        "rms_mm": rms,
+    }
     m.update({f"end_{a}_mm": end / np.sqrt(3) for a in "xyz"})
     m.update({f"est_{e}_rms_{a}_mm": 1.0 + (e == "fk") for e in ("command", "drl", "fk") for a in "xyz"})
     return m

@@ -33,6 +33,7 @@ HEADER = [
     "kind",
     "trajectory",
     "terminated",
+    "reason",
     "return",
     "rms_mm",
     "end_mm",
@@ -46,8 +47,8 @@ def _eval_csv(path: Path, label: str, seed: int, lin: float, circ: float) -> Non
     with open(path, "w", newline="") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(HEADER)
-        w.writerow([label, ctl, seed, "linear", "linear_val_00", 0, -1.0, lin, lin / 2, lin * 2])
-        w.writerow([label, ctl, seed, "circular", "circular_val_00", 0, -1.0, circ, circ / 2, circ * 2])
+        w.writerow([label, ctl, seed, "linear", "linear_val_00", 0, "", -1.0, lin, lin / 2, lin * 2])
+        w.writerow([label, ctl, seed, "circular", "circular_val_00", 0, "", -1.0, circ, circ / 2, circ * 2])
     t = np.arange(4) * 0.01
     err = np.full((4, 3), 1e-3 * lin)
     np.savez(

@@ -22,12 +22,21 @@ from cdprl.behaviour import SimBehaviour
 from cdprl.collect import plant_class, plant_truth, sim_timing
 from cdprl.control import Controller
 from cdprl.errors import CdprlError
+from cdprl.figures.datafile import fmt
 from cdprl.io import write_text_atomic
 from cdprl.robot import load_robot
 from cdprl.rollout import Episode, rollout
 from cdprl.trajectory import trajectory_sets
 
-__all__ = ["CONTROLLERS", "METRICS", "behaviour_max", "episode_metrics", "evaluate", "write_rows"]
+__all__ = [
+    "CONTROLLERS",
+    "ERROR_METRICS",
+    "METRICS",
+    "behaviour_max",
+    "episode_metrics",
+    "evaluate",
+    "write_rows",
+]
 
 CONTROLLERS = ("open_loop", "open_loop_tension", "behaviour_max", "drl")
 
@@ -47,14 +56,25 @@ METRICS = (
 )
 
 
+ERROR_METRICS = tuple(m for m in METRICS if not m.startswith("act_"))
+
+
 def episode_metrics(ep: Episode) -> dict[str, float]:
-    """Tracking-error metrics of one episode [mm] (errors p - p_ref at every action cycle)."""
+    """Tracking-error metrics of one episode [mm] (errors p - p_ref at every action cycle).
+
+    A terminated episode (a guard tripped or the solver failed) is a failure, not a shorter episode: its
+    error metrics (``rms_*``, ``end_*``, ``max_mm``) are NaN, never the values of the part it ran;
+    ``act_*`` stay the mean |action| over the cycles it decided.
+    """
     e = 1e3 * (ep.p - ep.p_ref)
     n = np.linalg.norm(e, axis=1)
     act = 1e3 * np.abs(ep.actions_m).mean(axis=0) if ep.actions_m.size else np.zeros(3)
     rms = np.sqrt((e**2).mean(axis=0))
     vals = [*rms, np.sqrt((n**2).mean()), *np.abs(e[-1]), n[-1], n.max(), *act]
-    return dict(zip(METRICS, (float(v) for v in vals), strict=True))
+    out = dict(zip(METRICS, (float(v) for v in vals), strict=True))
+    if ep.terminated:
+        out.update(dict.fromkeys(ERROR_METRICS, float("nan")))
+    return out
 
 
 def behaviour_max(cfg: dict[str, Any], kind: str):
@@ -76,7 +96,10 @@ def evaluate(
 ) -> tuple[list[dict], dict[str, np.ndarray]]:
     """Run ``controller`` (+ the policy in ``policy_dir`` for ``drl``) on every validation trajectory.
 
-    Returns metric rows and time series (per trajectory: t, p - p_ref, actions) for the figures.
+    Returns metric rows and time series (per trajectory: t, p - p_ref, actions) for the figures. A row
+    records ``terminated`` (bool) and its ``reason``; a terminated episode's error metrics and return are
+    NaN (:func:`episode_metrics`). A non-finite observation or action of the policy raises
+    :class:`cdprl.errors.NonFiniteError` (nothing is returned, so no metrics file is written).
     """
     robot = load_robot(cfg["robot"])
     truth = plant_truth(cfg, robot)
@@ -121,8 +144,10 @@ def evaluate(
                 "seed": int(seed),
                 "kind": kind,
                 "trajectory": name,
-                "terminated": int(ep.terminated),
-                "return": float(ep.rewards.sum()),
+                "terminated": bool(ep.terminated),
+                "reason": ep.reason,
+                # a terminated episode's partial sum of the (negative) rewards would look better: NaN
+                "return": float("nan") if ep.terminated else float(ep.rewards.sum()),
             }
             row.update(episode_metrics(ep))
             rows.append(row)
@@ -133,12 +158,12 @@ def evaluate(
 
 
 def write_rows(rows: list[dict], path: str | Path) -> None:
-    """Metric rows as CSV (%.6g), atomically."""
+    """Metric rows as CSV (%.6g; booleans such as ``terminated`` as 0/1), atomically."""
     if not rows:
         raise CdprlError(f"{path}: no evaluation rows to write")
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
     w.writeheader()
     for r in rows:
-        w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+        w.writerow({k: fmt(v) for k, v in r.items()})
     write_text_atomic(path, buf.getvalue())

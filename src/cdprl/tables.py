@@ -6,6 +6,12 @@ Statistics: each (controller, seed, trajectory kind) is first averaged over that
 trajectories; the mean over seeds gets a 95 % confidence half-width ``t_{0.975, n-1} s / sqrt(n)``
 (Student t). With one seed (the deterministic open-loop baselines are evaluated once) the half-width is
 reported as ``nan`` and the interval is the point itself.
+
+Terminated episodes (a guard tripped or the solver failed) are failures: they are counted per row
+(``terminated`` = ``k/n`` episodes), and a seed with a terminated episode of a kind has no value for that
+kind, so no mean or CI is ever taken over one; a row left without seeds reads ``failed (k/n terminated)``
+(mean ``nan``), and a claim check whose evidence holds a terminated episode fails as
+``FAIL (terminated: ...)``.
 """
 
 from __future__ import annotations
@@ -37,6 +43,8 @@ __all__ = [
     "load_eval_rows",
     "results_table",
     "table1",
+    "termination_reason",
+    "terminations",
     "write_results_table",
     "write_summary",
     "write_table1",
@@ -44,7 +52,7 @@ __all__ = [
 
 METRICS: tuple[str, ...] = ("rms_mm", "end_mm", "max_mm")
 BASELINES: tuple[str, ...] = ("open_loop", "open_loop_tension", "behaviour_max")
-RESULT_COLUMNS = ("controller", "kind", "metric", "n_seeds", "mean", "ci95", "lo", "hi")
+RESULT_COLUMNS = ("controller", "kind", "metric", "n_seeds", "mean", "ci95", "lo", "hi", "terminated")
 TABLE1_COLUMNS = ("parameter", "value", "paper")
 _ORDER = ("open_loop", "open_loop_tension", "behaviour_max", "linear", "circular", "combined")
 
@@ -90,9 +98,12 @@ class ResultCell:
     controller: str
     kind: str
     metric: str
-    n_seeds: int
-    mean: float
+    n_seeds: int  # seeds in the mean (those without a terminated episode in the row)
+    mean: float  # nan when every seed had a terminated episode
     ci95: float  # half-width; nan with one seed
+    terminated: int = 0  # terminated episodes in the row
+    n_episodes: int = 0  # episodes in the row (0: not counted)
+    reasons: tuple[str, ...] = ()  # one line per terminated episode: where and why
 
     @property
     def lo(self) -> float:
@@ -102,17 +113,34 @@ class ResultCell:
     def hi(self) -> float:
         return self.mean + (0.0 if math.isnan(self.ci95) else self.ci95)
 
+    @property
+    def failed(self) -> bool:
+        """No seed completed its episodes: the row has no numbers."""
+        return self.n_seeds == 0
+
+    def terminated_text(self) -> str:
+        """``k/n`` terminated episodes."""
+        return f"{self.terminated}/{self.n_episodes}"
+
     def text(self) -> str:
-        return f"{self.mean:.3g}" if math.isnan(self.ci95) else f"{self.mean:.3g} ± {self.ci95:.2g}"
+        if self.failed:
+            return f"failed ({self.terminated_text()} terminated)"
+        num = f"{self.mean:.3g}" if math.isnan(self.ci95) else f"{self.mean:.3g} ± {self.ci95:.2g}"
+        return f"{num} ({self.terminated_text()} terminated)" if self.terminated else num
 
 
 def load_eval_rows(paths: Sequence[str | os.PathLike]) -> list[dict[str, Any]]:
-    """Rows of evaluation metric CSVs (:mod:`cdprl.evaluate`), metrics as floats."""
+    """Rows of evaluation metric CSVs (:mod:`cdprl.evaluate`), metrics as floats, ``terminated`` as bool
+    (CSV ``0``/``1``) with its ``reason``."""
     out = []
     for p in paths:
-        for r in read_csv(p, required=("label", "seed", "kind", "trajectory", *METRICS)):
+        req = ("label", "seed", "kind", "trajectory", "terminated", "reason", *METRICS)
+        for r in read_csv(p, required=req):
             row: dict[str, Any] = dict(r)
             row["seed"] = int(r["seed"])
+            if r["terminated"] not in ("0", "1"):
+                raise CdprlError(f"{p}: column terminated must be 0 or 1, got {r['terminated']!r}")
+            row["terminated"] = r["terminated"] == "1"
             for m in METRICS:
                 row[m] = float(r[m])
             out.append(row)
@@ -133,17 +161,35 @@ def _order_key(label: str) -> tuple[int, str]:
     return (_ORDER.index(label) if label in _ORDER else len(_ORDER), label)
 
 
+def termination_reason(r: dict[str, Any]) -> str:
+    """One line naming a terminated episode of an evaluation row and why it ended."""
+    return f"seed {r['seed']} {r['trajectory']}: {r.get('reason') or 'no reason recorded'}"
+
+
 def results_table(rows: Sequence[dict[str, Any]], metrics: Sequence[str] = METRICS) -> list[ResultCell]:
-    """Cells (controller x kind x metric), controllers in paper order, kinds sorted."""
+    """Cells (controller x kind x metric), controllers in paper order, kinds sorted.
+
+    A seed with a terminated episode of a kind is left out of that kind's mean and CI (its metrics are
+    never used, whatever they hold); the cells count the terminated episodes (module docstring).
+    """
     per: dict[tuple[str, str], dict[int, list[dict[str, Any]]]] = {}
     for r in rows:
         per.setdefault((r["label"], r["kind"]), {}).setdefault(r["seed"], []).append(r)
     cells = []
     for label, kind in sorted(per, key=lambda k: (_order_key(k[0]), k[1])):
         seeds = per[(label, kind)]
+        eps = [r for s in sorted(seeds) for r in seeds[s]]
+        bad = [r for r in eps if r["terminated"]]
+        done = [s for s in sorted(seeds) if not any(r["terminated"] for r in seeds[s])]
+        count = {
+            "terminated": len(bad),
+            "n_episodes": len(eps),
+            "reasons": tuple(map(termination_reason, bad)),
+        }
         for m in metrics:
-            x = np.array([np.mean([r[m] for r in seeds[s]]) for s in sorted(seeds)])
-            cells.append(ResultCell(label, kind, m, len(x), float(x.mean()), ci95(x)))
+            x = np.array([np.mean([r[m] for r in seeds[s]]) for s in done])
+            mean = float(x.mean()) if len(x) else float("nan")
+            cells.append(ResultCell(label, kind, m, len(x), mean, ci95(x), **count))
     return cells
 
 
@@ -154,7 +200,10 @@ def write_results_table(
     write_csv(
         csv_path,
         RESULT_COLUMNS,
-        [(c.controller, c.kind, c.metric, c.n_seeds, c.mean, c.ci95, c.lo, c.hi) for c in cells],
+        [
+            (c.controller, c.kind, c.metric, c.n_seeds, c.mean, c.ci95, c.lo, c.hi, c.terminated_text())
+            for c in cells
+        ],
     )
     write_text_atomic(md_path, results_markdown(cells))
 
@@ -167,16 +216,21 @@ def results_markdown(cells: Sequence[ResultCell]) -> str:
     by = {(c.controller, c.kind, c.metric): c for c in cells}
     cols = [f"{k} {m}" for k in kinds for m in metrics]
     lines = [
-        "| controller | n | " + " | ".join(cols) + " |",
-        "|---|---|" + "---|" * len(cols),
+        "| controller | n | terminated | " + " | ".join(cols) + " |",
+        "|---|---|---|" + "---|" * len(cols),
     ]
     for ctl in ctrls:
         vals = [by[(ctl, k, m)].text() if (ctl, k, m) in by else "" for k in kinds for m in metrics]
         n = max((by[(ctl, k, m)].n_seeds for k in kinds for m in metrics if (ctl, k, m) in by), default=0)
-        lines.append(f"| {ctl} | {n} | " + " | ".join(vals) + " |")
+        per_kind = [
+            c for k in kinds if (c := next((by[(ctl, k, m)] for m in metrics if (ctl, k, m) in by), None))
+        ]
+        term = f"{sum(c.terminated for c in per_kind)}/{sum(c.n_episodes for c in per_kind)}"
+        lines.append(f"| {ctl} | {n} | {term} | " + " | ".join(vals) + " |")
     return (
         "Tracking error on the validation trajectories [mm]: mean ± 95 % CI half-width over seeds "
-        "(Student t; one seed: point value).\n\n" + "\n".join(lines) + "\n"
+        "(Student t; one seed: point value); terminated: episodes a guard or the solver ended (k/n), "
+        "left out of every mean.\n\n" + "\n".join(lines) + "\n"
     )
 
 
@@ -237,12 +291,37 @@ class Claim:
     criteria: list[str]
     checks: list[tuple[str, bool, str]] = field(default_factory=list)  # (check, passed, numbers)
     missing: list[str] = field(default_factory=list)
+    terminated: dict[str, str] = field(default_factory=dict)  # check -> its terminated evidence
 
     @property
     def verdict(self) -> str:
         if self.missing:
             return "NOT EVALUATED"
         return "REPRODUCED" if all(ok for _, ok, _ in self.checks) else "NOT REPRODUCED"
+
+    def check(self, name: str, ok: bool, numbers: str, evidence: Sequence[ResultCell]) -> None:
+        """Add a check on the cells ``evidence``; it fails if any of them holds a terminated episode."""
+        term = terminations(evidence)
+        if term:
+            self.terminated[name] = term
+        self.checks.append((name, bool(ok) and not term, numbers))
+
+    def result(self, name: str, ok: bool) -> str:
+        """The summary's result cell of check ``name``: pass, FAIL or FAIL (terminated: ...)."""
+        if name in self.terminated:
+            return f"FAIL (terminated: {self.terminated[name]})"
+        return "pass" if ok else "FAIL"
+
+
+def terminations(cells: Sequence[ResultCell]) -> str:
+    """The terminated episodes of ``cells`` (each (controller, kind) once), e.g. ``linear on circular 1/3:
+    seed 2 circular_val_00: slack cable 3 at t = 1.200 s``; empty when none terminated."""
+    seen, parts = set(), []
+    for c in cells:
+        if c.terminated and (c.controller, c.kind) not in seen:
+            seen.add((c.controller, c.kind))
+            parts.append(f"{c.controller} on {c.kind} {c.terminated_text()}: " + ", ".join(c.reasons))
+    return "; ".join(parts)
 
 
 def claim_c1(cells: Sequence[ResultCell], close_frac: float = 0.2, metric: str = "rms_mm") -> Claim:
@@ -253,6 +332,7 @@ def claim_c1(cells: Sequence[ResultCell], close_frac: float = 0.2, metric: str =
     (a) specialist P on its kind K: CI upper bound < open-loop lower bound on K (intervals disjoint);
     (b) specialist P on the other kind K': mean > mean of the specialist of K' (worse than the right policy);
     (c) combined on each kind K: mean <= (1 + close_frac) x mean of the specialist of K.
+    A check whose cells (policies or open loop) hold a terminated episode fails, naming it.
     """
     by = {(c.controller, c.kind): c for c in cells if c.metric == metric}
     claim = Claim(
@@ -273,31 +353,31 @@ def claim_c1(cells: Sequence[ResultCell], close_frac: float = 0.2, metric: str =
         return claim
     for p, k in specialists.items():
         s, ol = by[(p, k)], by[("open_loop", k)]
-        ok = s.hi < ol.lo
         red = 100 * (1 - s.mean / ol.mean)
-        claim.checks.append(
-            (f"(a) {p} policy on {k}", ok, f"{s.text()} vs open loop {ol.text()} mm (reduction {red:.1f} %)")
+        claim.check(
+            f"(a) {p} policy on {k}",
+            s.hi < ol.lo,
+            f"{s.text()} vs open loop {ol.text()} mm (reduction {red:.1f} %)",
+            [s, ol],
         )
     for p, k in specialists.items():
         other = "circular" if k == "linear" else "linear"
         s, right = by[(p, other)], by[(other, other)]
         ol = by[("open_loop", other)]
-        claim.checks.append(
-            (
-                f"(b) {p} policy on {other}",
-                s.mean > right.mean,
-                f"{s.text()} vs {other} policy {right.text()} mm (open loop {ol.text()} mm)",
-            )
+        claim.check(
+            f"(b) {p} policy on {other}",
+            s.mean > right.mean,
+            f"{s.text()} vs {other} policy {right.text()} mm (open loop {ol.text()} mm)",
+            [s, right, ol],
         )
     for k in specialists.values():
         c, s = by[("combined", k)], by[(k, k)]
         rel = c.mean / s.mean - 1
-        claim.checks.append(
-            (
-                f"(c) combined policy on {k}",
-                rel <= close_frac,
-                f"{c.text()} vs {k} policy {s.text()} mm ({100 * rel:+.1f} %)",
-            )
+        claim.check(
+            f"(c) combined policy on {k}",
+            rel <= close_frac,
+            f"{c.text()} vs {k} policy {s.text()} mm ({100 * rel:+.1f} %)",
+            [c, s],
         )
     return claim
 
@@ -318,9 +398,28 @@ def _versus_open_loop(cells: Sequence[ResultCell], metric: str = "rms_mm") -> li
             continue
         change = 100 * (c.mean / ol.mean - 1)
         verdict = "better" if c.hi < ol.lo else "worse" if c.lo > ol.hi else "not distinguishable"
+        if c.terminated or ol.terminated:
+            verdict = f"failed ({terminations([c, ol])})"
         lines.append(f"| {ctl} | {kind} | {c.text()} | {ol.text()} | {change:+.1f} % | {verdict} |")
         n += 1
     return [*lines, ""] if n else []
+
+
+def _terminated_lines(cells: Sequence[ResultCell], extra_cells: Sequence[ResultCell]) -> list[str]:
+    """Markdown: the terminated-episode counts of the simulation (and experiment) evaluation."""
+    out = ["## Terminated episodes", ""]
+    for title, cs in (("simulation", cells), ("experiment test line", extra_cells)):
+        rows = {(c.controller, c.kind): c for c in cs}  # one per (controller, kind); metrics share it
+        if not rows:
+            continue
+        k, n = sum(c.terminated for c in rows.values()), sum(c.n_episodes for c in rows.values())
+        out.append(f"- {title}: {k} of {n} evaluation episodes terminated")
+        out += [
+            f"  - {c.controller} on {c.kind}: {c.terminated_text()} ({', '.join(c.reasons)})"
+            for c in rows.values()
+            if c.terminated
+        ]
+    return [*out, ""]
 
 
 def write_summary(
@@ -329,9 +428,11 @@ def write_summary(
     claims: Sequence[Claim],
     context: dict[str, Any] | None = None,
     extra: Sequence[str] = (),
+    extra_cells: Sequence[ResultCell] = (),
 ) -> None:
-    """``summary.md``: the claims with verdicts, criteria and numbers, then ``extra`` Markdown lines (the
-    experiment's table) and the results table."""
+    """``summary.md``: the claims with verdicts, criteria and numbers, the terminated-episode counts (of
+    ``cells`` and the experiment's ``extra_cells``), then ``extra`` Markdown lines (the experiment's
+    table) and the results table."""
     ctx = context or {}
     out = ["# cdprl results summary", ""]
     if ctx:
@@ -343,11 +444,14 @@ def write_summary(
             out += ["Not evaluated: missing " + ", ".join(c.missing) + ".", ""]
         else:
             out += ["| check | result | numbers (mean ± 95 % CI over seeds) |", "|---|---|---|"]
-            out += [f"| {n} | {'pass' if ok else 'FAIL'} | {d} |" for n, ok, d in c.checks]
+            out += [f"| {n} | {c.result(n, ok)} | {d} |" for n, ok, d in c.checks]
             out.append("")
             failed = [n for n, ok, _ in c.checks if not ok]
             if failed:
                 out += ["Failed checks: " + "; ".join(failed) + ".", ""]
+            if c.terminated:
+                out += [f"Checks failed by terminated episodes: {len(c.terminated)} of {len(c.checks)}.", ""]
+    out += _terminated_lines(cells, extra_cells)
     out += list(extra)
     out += _versus_open_loop(cells)
     out += ["## Results table (simulation)", "", results_markdown(cells)]

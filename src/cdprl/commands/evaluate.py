@@ -43,6 +43,6 @@ def main(args: argparse.Namespace) -> int:
             seed=args.seed,
             extra={"controller": args.controller, "label": args.label or args.controller},
         )
-    mean = {k: float(np.mean([r[k] for r in rows])) for k in ("rms_mm", "end_mm")}
-    print(json.dumps({"runs": len(rows), **mean}))
+    mean = {k: float(np.mean([r[k] for r in rows])) for k in ("rms_mm", "end_mm")}  # nan if one terminated
+    print(json.dumps({"runs": len(rows), "terminated": sum(r["terminated"] for r in rows), **mean}))
     return 0

@@ -69,6 +69,7 @@ def _tables(args: argparse.Namespace) -> list[str]:
     write_table1(table1(sorted(args.sidecars)), paths[2], paths[3])
     claims = [claim_c1(cells, close_frac=args.close_frac)]
     lab_md: list[str] = []
+    lab_cells = []
     if args.lab_metrics or args.lab_logs:
         from cdprl.lab.claims import claim_c2, claim_c3, claim_c4, lab_markdown, lab_table, load_lab_metrics
 
@@ -76,7 +77,7 @@ def _tables(args: argparse.Namespace) -> list[str]:
         claims += [claim_c2(lab_cells), claim_c3(lab_cells, args.close_frac), claim_c4(sorted(args.lab_logs))]
         if lab_cells:
             lab_md = ["## Experiment: test line (Fig. 10)", "", *lab_markdown(lab_cells)]
-    write_summary(args.summary, cells, claims, json.loads(args.context), extra=lab_md)
+    write_summary(args.summary, cells, claims, json.loads(args.context), extra=lab_md, extra_cells=lab_cells)
     for c in claims:
         print(f"{c.name}: {c.verdict}")
     return [*paths, args.summary]

@@ -10,6 +10,9 @@ Three layers (project notes on Snakemake §7):
    there, never in ``results/``. Skipped when matplotlib or FreeType differ from ``versions.json``.
 3. A missing or extra data file fails.
 
+A table with a ``terminated`` column (``k/n`` terminated episodes) that its baseline lacks matches when
+every row reads ``0/n``, and fails naming the first row with a terminated episode.
+
 Command line::
 
     python -m cdprl.figures.baseline check RUN_OUTDIR [--baseline tests/baseline/ci] [--diff-dir DIR]
@@ -50,6 +53,7 @@ __all__ = [
 BASELINE = Path("tests/baseline/ci")
 RTOL, ATOL, IMAGE_TOL = 1e-6, 1e-9, 2.0
 VERSIONS = "versions.json"
+TERMINATED = "terminated"  # tables' count of terminated episodes (k/n), newer than some baselines
 
 
 def versions() -> dict[str, str]:
@@ -92,11 +96,26 @@ def _num(s: str) -> float | None:
         return None
 
 
+def _none_terminated(a: list[list[str]], b: list[list[str]]) -> tuple[list[list[str]], str | None]:
+    """A run's table with a ``terminated`` column (``k/n`` episodes) that its baseline predates: the
+    table without it when every row reads ``0/n`` (what the baseline's numbers mean), else a failure."""
+    if not a or not b or TERMINATED not in a[0] or TERMINATED in b[0]:
+        return a, None
+    j = a[0].index(TERMINATED)
+    for i, row in enumerate(a[1:], start=2):
+        if j < len(row) and not row[j].startswith("0/"):
+            return a, f"line {i} column {TERMINATED}: {row[j]} episodes terminated (baseline: none)"
+    return [r[:j] + r[j + 1 :] for r in a], None
+
+
 def _compare_csv(got: Path, exp: Path) -> str | None:
     with open(got, newline="") as f:
         a = list(csv.reader(f))
     with open(exp, newline="") as f:
         b = list(csv.reader(f))
+    a, msg = _none_terminated(a, b)
+    if msg:
+        return msg
     if not a or not b or a[0] != b[0]:
         return f"header {a[:1]} != baseline {b[:1]}"
     if len(a) != len(b):

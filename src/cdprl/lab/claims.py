@@ -12,6 +12,12 @@ the experiment policies' training logs (``log.csv``, :mod:`cdprl.training`). Sta
 * C4 (Fig. 9): the average predicted return rises and is flat after about a third of training (the paper:
   ~100 of 300 epochs): mean over seeds of ``eval_q_mean``, (a) last > first epoch, (b) the change from
   epoch E/3 to the end is at most ``flat_frac`` of the change from the first epoch to the end.
+
+Terminated runs (``metrics.json`` ``terminated`` true, with its ``reason``) are failures as in
+:mod:`cdprl.tables`: counted per controller (``terminated`` = ``k/n`` runs), never in a mean or CI (their
+metrics are not read); a controller whose runs all terminated reads ``failed (k/n terminated)``; a C2/C3
+check on a controller with a terminated run is ``FAIL (terminated: ...)``. C4 rests on the training logs,
+not on episodes.
 """
 
 from __future__ import annotations
@@ -44,7 +50,7 @@ __all__ = [
 CONTROLLERS = ("open_loop", "open_loop_tension", "calibrated", "drl")
 LAB_METRICS = ("end_x_mm", "end_y_mm", "end_z_mm", "end_mm", "rms_mm")
 EST_METRICS = tuple(f"est_{e}_rms_{a}_mm" for e in ("command", "drl", "fk", "fk_elastic") for a in "xyz")
-LAB_COLUMNS = ("controller", "metric", "n_seeds", "mean", "ci95", "paper")
+LAB_COLUMNS = ("controller", "metric", "n_seeds", "mean", "ci95", "paper", "terminated")
 # Paper §4.4: end-point errors [mm] (Fig. 10) and the per-axis reductions of DRL [%].
 PAPER_LAB: dict[tuple[str, str], float] = {
     ("drl", "end_mm"): 8.12,
@@ -55,16 +61,19 @@ PAPER_REDUCTION = {"open_loop": (33.3, 54.2, 59.0), "open_loop_tension": (20.7, 
 
 
 def load_lab_metrics(paths: Sequence[str | os.PathLike]) -> list[dict[str, Any]]:
-    """The test-line metric dicts; a missing key is an error naming the file."""
+    """The test-line metric dicts; a missing key (or a ``terminated`` that is not a bool) is an error
+    naming the file."""
     rows = []
     for p in paths:
         try:
             d = json.loads(Path(p).read_text())
         except (OSError, json.JSONDecodeError) as exc:
             raise CdprlError(f"{p}: cannot read test-line metrics ({exc})") from None
-        missing = [k for k in ("controller", "seed", *LAB_METRICS) if k not in d]
+        missing = [k for k in ("controller", "seed", "terminated", "reason", *LAB_METRICS) if k not in d]
         if missing:
             raise CdprlError(f"{p}: test-line metrics lack {missing}")
+        if not isinstance(d["terminated"], bool):
+            raise CdprlError(f"{p}: 'terminated' must be true or false, got {d['terminated']!r}")
         rows.append(d)
     if not rows:
         raise CdprlError("lab table: no test-line metrics")
@@ -79,11 +88,19 @@ def lab_table(rows: Sequence[dict[str, Any]]) -> list[ResultCell]:
         sub = [r for r in rows if r["controller"] == ctl]
         if not sub:
             continue
+        bad = [r for r in sub if r["terminated"]]
+        done = [r for r in sub if not r["terminated"]]
+        count = {
+            "terminated": len(bad),
+            "n_episodes": len(sub),
+            "reasons": tuple(f"seed {r['seed']}: {r['reason'] or 'no reason recorded'}" for r in bad),
+        }
         for m in (*LAB_METRICS, *EST_METRICS, *(f"true_{x}" for x in LAB_METRICS)):
             if m not in sub[0]:
                 continue
-            x = np.array([float(r[m]) for r in sub])
-            cells.append(ResultCell(ctl, "test_line", m, len(x), float(x.mean()), ci95(x)))
+            x = np.array([float(r[m]) for r in done])
+            mean = float(x.mean()) if len(x) else float("nan")
+            cells.append(ResultCell(ctl, "test_line", m, len(x), mean, ci95(x), **count))
     return cells
 
 
@@ -95,7 +112,15 @@ def write_lab_table(
     cells: Sequence[ResultCell], csv_path: str | os.PathLike, md_path: str | os.PathLike
 ) -> None:
     rows = [
-        (c.controller, c.metric, c.n_seeds, c.mean, c.ci95, PAPER_LAB.get((c.controller, c.metric), ""))
+        (
+            c.controller,
+            c.metric,
+            c.n_seeds,
+            c.mean,
+            c.ci95,
+            PAPER_LAB.get((c.controller, c.metric), ""),
+            c.terminated_text(),
+        )
         for c in cells
     ]
     write_csv(csv_path, LAB_COLUMNS, rows)
@@ -106,15 +131,17 @@ def lab_markdown(cells: Sequence[ResultCell]) -> list[str]:
     """The end-point table beside the paper's, and DRL's per-axis reductions."""
     by = _by(cells)
     out = [
-        "| controller | end x [mm] | end y [mm] | end z [mm] | end [mm] | paper end [mm] | path RMS [mm] |",
-        "|---|---|---|---|---|---|---|",
+        "| controller | terminated | end x [mm] | end y [mm] | end z [mm] | end [mm] | paper end [mm] "
+        "| path RMS [mm] |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for ctl in CONTROLLERS:
         if (ctl, "end_mm") not in by:
             continue
         vals = [by[(ctl, m)].text() for m in LAB_METRICS[:4]]
         paper = PAPER_LAB.get((ctl, "end_mm"), "")
-        out.append(f"| {ctl} | {' | '.join(vals)} | {paper} | {by[(ctl, 'rms_mm')].text()} |")
+        term = by[(ctl, "end_mm")].terminated_text()
+        out.append(f"| {ctl} | {term} | {' | '.join(vals)} | {paper} | {by[(ctl, 'rms_mm')].text()} |")
     out.append("")
     if ("drl", "end_x_mm") in by:
         out += ["| DRL end-point reduction vs | x | y | z | paper x / y / z |", "|---|---|---|---|---|"]
@@ -149,8 +176,8 @@ def claim_c2(cells: Sequence[ResultCell]) -> Claim:
         for base in ("open_loop", "open_loop_tension"):
             b = by[(base, m)]
             red = 100 * (1 - d.mean / b.mean)
-            claim.checks.append(
-                (f"DRL vs {base}, {m}", d.hi < b.lo, f"{d.text()} vs {b.text()} mm ({red:+.1f} %)")
+            claim.check(
+                f"DRL vs {base}, {m}", d.hi < b.lo, f"{d.text()} vs {b.text()} mm ({red:+.1f} %)", [d, b]
             )
     return claim
 
@@ -175,9 +202,7 @@ def claim_c3(cells: Sequence[ResultCell], close_frac: float = 0.2) -> Claim:
         el = by.get(("drl", f"est_fk_elastic_rms_{a}_mm"))
         lim = (1 + close_frac) * f.mean if a == "x" else f.mean
         extra = f"; FK elastic {el.text()}" if el else ""
-        claim.checks.append(
-            (f"{a}: DRL estimate vs FK", d.mean <= lim, f"{d.text()} vs {f.text()} mm{extra}")
-        )
+        claim.check(f"{a}: DRL estimate vs FK", d.mean <= lim, f"{d.text()} vs {f.text()} mm{extra}", [d, f])
     return claim
 
 

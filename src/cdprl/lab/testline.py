@@ -172,6 +172,10 @@ def evaluate_testline(
         "seed": int(seed),
         "match_offset_ms": res.offset_s * 1e3,
         "match_cost_mm": res.cost_mm,
+        # the run went to the end: a stopped policy loop (link, policy failure, non-finite action or
+        # observation) raises in cdprl.lab.session.run_episode and leaves no metrics
+        "terminated": False,
+        "reason": "",
     }
     metrics.update(testline_metrics(t, vicon - ref, move))
     metrics.update(testline_metrics(t, true - ref, move, prefix="true_"))
