@@ -202,3 +202,23 @@ rule design_ablations:
     shell:
         "cdprl study --registry {input.registry} --outdir {params.outdir:q} --figure {params.fig:q}"
         " > {log:q} 2>&1"
+
+
+rule sim_table:
+    input:
+        evals=evaluate_targets(),
+        sidecars=policy_sidecars(),
+        src=code("cdprl.commands.figures:main,_tables"),
+    output:
+        results=f"{OUT}/tables/sim/results_table.csv",
+        summary=f"{OUT}/tables/sim/summary.md",
+    log:
+        f"{OUT}/logs/figures/sim_table.log",
+    conda:
+        CONDA_ENV
+    params:
+        close_frac=config["figures"]["c1_close_frac"],
+        outdir=lambda wc, output: os.path.dirname(output.results),
+    shell:
+        "cdprl figures tables --eval {input.evals} --sidecars {input.sidecars} --outdir {params.outdir:q}"
+        " --summary {output.summary:q} --close-frac {params.close_frac} > {log:q} 2>&1"
