@@ -38,9 +38,10 @@ __all__ = [
 KINDS = {"linear": 0, "circular": 1, "experiment": 2}
 
 
-def plant_truth(cfg: dict[str, Any], robot: Robot):
-    """The plant's true model for this config (``plant.reality`` false = nominal plant)."""
-    return true_model(robot, enabled=bool(cfg["plant"]["reality"]))
+def plant_truth(cfg: dict[str, Any], robot: Robot, payload_rel: float | None = None):
+    """The plant's true model for this config (``plant.reality`` false = nominal plant); ``payload_rel``
+    replaces the robot's ``reality.payload.rel`` (:func:`cdprl.reality.true_model`)."""
+    return true_model(robot, enabled=bool(cfg["plant"]["reality"]), payload_rel=payload_rel)
 
 
 def plant_class(cfg: dict[str, Any]):

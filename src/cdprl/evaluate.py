@@ -12,6 +12,7 @@ learner such as IQL on them).
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 from pathlib import Path
 from typing import Any
@@ -25,7 +26,7 @@ from cdprl.errors import CdprlError
 from cdprl.io import write_text_atomic
 from cdprl.robot import load_robot
 from cdprl.rollout import Episode, rollout
-from cdprl.trajectory import trajectory_sets
+from cdprl.trajectory import Trajectory, trajectory_sets
 
 __all__ = ["CONTROLLERS", "METRICS", "behaviour_max", "episode_metrics", "evaluate", "write_rows"]
 
@@ -73,14 +74,20 @@ def evaluate(
     label: str,
     seed: int,
     kinds: tuple[str, ...] = ("linear", "circular"),
+    trajectories: dict[str, Trajectory] | None = None,
+    payload_rel: float | None = None,
 ) -> tuple[list[dict], dict[str, np.ndarray]]:
     """Run ``controller`` (+ the policy in ``policy_dir`` for ``drl``) on every validation trajectory.
 
+    ``trajectories``: run these instead (name -> trajectory of kind linear or circular, on the simulation
+    robot, each episode as long as its trajectory; the generalisation stage's held-out set).
+    ``payload_rel``: the plant's true payload relative to the nominal mass (replaces the robot's
+    ``reality.payload.rel``; the controllers keep the nominal model).
     Returns metric rows and time series (per trajectory: t, p - p_ref, actions) for the figures.
     """
     robot = load_robot(cfg["robot"])
-    truth = plant_truth(cfg, robot)
-    sets = trajectory_sets(cfg, robot)
+    truth = plant_truth(cfg, robot, payload_rel)
+    sets = trajectory_sets(cfg, robot) if trajectories is None else trajectories
     bound = float(cfg["mdp"]["action_bound_m"])
     mode = cfg["evaluate"].get("plant_mode") or cfg["plant"]["mode"]
     plant_cls = plant_class({"plant": {**cfg["plant"], "mode": mode}})
@@ -100,7 +107,12 @@ def evaluate(
     for kind in kinds:
         if controller == "behaviour_max":
             policy_fn = behaviour_max(cfg, kind)
-        names = sorted(n for n, t in sets.items() if t.kind == kind and t.set in cfg["evaluate"]["sets"])
+        if trajectories is None:
+            names = sorted(n for n, t in sets.items() if t.kind == kind and t.set in cfg["evaluate"]["sets"])
+            timing = sim_timing(cfg, kind)
+        else:
+            names = [n for n, t in sets.items() if t.kind == kind]
+            timing = dataclasses.replace(sim_timing(cfg, kind), steps=None)
         for name in names:
             rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7, len(rows)]))
             ep = rollout(
@@ -109,7 +121,7 @@ def evaluate(
                 sets[name],
                 base,
                 policy_fn,
-                sim_timing(cfg, kind),
+                timing,
                 rng,
                 bound,
                 float(cfg["mdp"]["reward_action_weight"]),

@@ -13,7 +13,9 @@ Gaps (all optional; absent = no gap):
 ``anchors``          base / platform anchor calibration error: per-anchor offsets drawn N(0, sigma) [m]
 ``pulley``           swivelling pulleys of radius ``radius`` [m] at the base anchors: the cable leaves the
                      pulley at a pose-dependent exit point and wraps around it (the nominal model uses a_i)
-``payload``          true platform mass = nominal x (1 + ``rel``), COM shifted by ``com_offset`` [m]
+``payload``          true platform mass = nominal x (1 + ``rel``), COM shifted by ``com_offset`` [m];
+                     ``true_model(..., payload_rel=x)`` replaces ``rel`` by x for one evaluation (the
+                     generalisation stage's payloads) without touching the robot file
 ``servo_lag``        the drive's position loop has no velocity feed-forward: following error v / K_v
 ``sensor_noise``     tension noise ``tension_sigma`` [N] + per-cable bias ``tension_bias_rel``,
                      motion-capture noise ``mocap_sigma`` [m]; encoders are always quantised
@@ -75,10 +77,16 @@ def _num(sec: dict, key: str, name: str, default: float | None = None) -> float:
     return float(v)
 
 
-def true_model(robot: Robot, switch_off: Iterable[str] = (), enabled: bool = True) -> TrueModel:
+def true_model(
+    robot: Robot, switch_off: Iterable[str] = (), enabled: bool = True, payload_rel: float | None = None
+) -> TrueModel:
     """The plant's true parameters from ``robot.reality`` with the gaps in ``switch_off`` removed.
 
     ``enabled=False`` removes every gap (plant = nominal model; encoders still quantised).
+    ``payload_rel``: the true payload relative to the nominal mass, replacing ``reality.payload.rel``
+    (true mass = nominal x (1 + payload_rel); the file's ``com_offset`` is kept while the payload gap is
+    on). It applies even where the payload gap is absent, off or ``enabled=False`` (then the COM is the
+    nominal one); the controllers keep the nominal model either way.
     """
     off = set(switch_off)
     unknown = off - set(GAPS)
@@ -125,6 +133,13 @@ def true_model(robot: Robot, switch_off: Iterable[str] = (), enabled: bool = Tru
         mass *= 1.0 + _num(sec, "rel", "payload")
         com = com + np.asarray(sec.get("com_offset", [0.0, 0.0, 0.0]), dtype=float)
         on.append("payload")
+    if payload_rel is not None:
+        rel = float(payload_rel)
+        if not np.isfinite(rel) or rel <= -1.0:
+            raise CdprlError(f"payload_rel: must be a finite number > -1, got {payload_rel!r}")
+        mass = robot.mass * (1.0 + rel)
+        if "payload" not in on:
+            on.append("payload")
 
     lag = _section(reality, "servo_lag", off) is not None
     if lag:

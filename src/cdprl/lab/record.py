@@ -46,13 +46,14 @@ class LabContext:
     trajectories: dict[str, Any]  # the experiment paths and the test line, relative to the lab robot's home
 
     @classmethod
-    def from_config(cls, cfg: dict[str, Any]) -> LabContext:
+    def from_config(cls, cfg: dict[str, Any], payload_rel: float | None = None) -> LabContext:
+        """``payload_rel`` replaces the lab robot's ``reality.payload.rel`` in the plant only."""
         from cdprl.reality import true_model
         from cdprl.robot import load_robot
         from cdprl.trajectory import trajectory_sets
 
         robot = load_robot(cfg["lab_robot"])
-        truth = true_model(robot, enabled=bool(cfg["plant"]["reality"]))
+        truth = true_model(robot, enabled=bool(cfg["plant"]["reality"]), payload_rel=payload_rel)
         sets = trajectory_sets(cfg, robot, ("experiment", "test"))
         timing, bound = LabTiming.from_config(cfg), float(cfg["mdp"]["action_bound_m"])
         return cls(cfg, robot, truth, timing, bound, sets)

@@ -15,7 +15,10 @@ lengths lengthened by the measured tension over the nominal stiffness, relative 
 (reference + cumulative compensation).
 
 Metrics: end-point error per axis and its norm (Vicon minus reference, mean over the last ``END_WINDOW_S``
-of the hold), and the RMS error along the move; ``true_`` versions from the plant's pose.
+of the hold), the RMS and the largest error along the move; ``true_`` versions from the plant's pose.
+``terminated`` is 1 when a guard of :func:`cdprl.rollout.guard_violation` (slack cable, over-tension,
+left the workspace) trips anywhere in the recording, judged as a lab would from the load cells and the
+matched Vicon log (``terminated_reason`` says which and when).
 """
 
 from __future__ import annotations
@@ -110,6 +113,7 @@ def testline_metrics(
     out = {f"{prefix}end_{a}_mm": float(abs(e_end[i])) for i, a in enumerate(AXES)}
     out[f"{prefix}end_mm"] = float(np.linalg.norm(e_end))
     out[f"{prefix}rms_mm"] = float(np.sqrt(np.mean(np.sum(err[on] ** 2, axis=1))) * 1e3)
+    out[f"{prefix}max_mm"] = float(np.max(np.linalg.norm(err[on], axis=1)) * 1e3)
     for i, a in enumerate(AXES):
         out[f"{prefix}rms_{a}_mm"] = float(np.sqrt(np.mean(err[on, i] ** 2)) * 1e3)
     return out
@@ -123,15 +127,20 @@ def evaluate_testline(
     seed: int,
     out_dir: str | os.PathLike,
     dataset: str | None = None,
+    payload_rel: float | None = None,
 ) -> dict[str, Any]:
-    """Run the test line under ``controller``; write recordings, ``series.csv`` and ``metrics.json``."""
+    """Run the test line under ``controller``; write recordings, ``series.csv`` and ``metrics.json``.
+
+    ``payload_rel`` replaces the lab robot's ``reality.payload.rel`` in the plant (the PLC and the
+    controllers keep the nominal model)."""
     from cdprl.lab.build import match_config, read_matched, vicon_at
     from cdprl.lab.record import LabContext, write_recording
     from cdprl.lab.recordings import write_episode_index
+    from cdprl.rollout import Guards, guard_violation
 
     if controller not in CONTROLLERS:
         raise CdprlError(f"lab evaluate: unknown controller '{controller}' (choose from {list(CONTROLLERS)})")
-    ctx = LabContext.from_config(cfg)
+    ctx = LabContext.from_config(cfg, payload_rel=payload_rel)
     base = "open_loop_tension" if controller == "open_loop_tension" else "open_loop"
     factory = _policy_factory(controller, policy_dir, dataset, ctx.bound)
     seq = np.random.SeedSequence([int(cfg["collect"]["seed"]), TESTLINE_STREAM, int(seed)])
@@ -145,6 +154,7 @@ def evaluate_testline(
         raise CdprlError(f"{out / 'test_line'}: timeline match failed: {res.reason}")
     t = plc_log.t_s
     vicon = vicon_at(mocap, res, t)
+    hit = guard_violation(ctx.robot, t, vicon, plc_log.tension_n, Guards())
     tl = cfg["trajectories"]["experiment"]["test_line"]
     rest = ctx.timing.rest_s
     move = (rest, rest + float(tl["duration_s"]) + float(tl["hold_s"]))
@@ -172,6 +182,8 @@ def evaluate_testline(
         "seed": int(seed),
         "match_offset_ms": res.offset_s * 1e3,
         "match_cost_mm": res.cost_mm,
+        "terminated": int(hit is not None),
+        "terminated_reason": "" if hit is None else hit[1],
     }
     metrics.update(testline_metrics(t, vicon - ref, move))
     metrics.update(testline_metrics(t, true - ref, move, prefix="true_"))
