@@ -162,5 +162,13 @@ lab:
     port: 851
     deadline_ms: 40
 
+generalisation:                 # tiny: one lab line and one simulation line, both outside the training hull
+  payload_rel: [0.0, 0.4]
+  lab_lines:
+    - {end: [-0.4, 0.5, 0.3], duration_s: 3.0, hold_s: 1.0}
+  sim_lines:
+    - {end: [0.6, -0.4, 0.3], duration_s: 3.0}
+  sim_arcs: []                  # (lists not given here would be merged in from config/config.yaml)
+
 figures:
   dpi: 80

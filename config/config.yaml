@@ -204,5 +204,36 @@ lab:
     port: 851
     deadline_ms: 40
 
+generalisation:                 # held-out trajectories and payloads: every controller, no retraining
+  # true payload relative to the nominal mass; replaces the evaluated robot's reality.payload.rel in the
+  # plant only (the controllers keep the nominal model). The robot files' own gaps are +0.10 (simulation)
+  # and +0.04 (lab); every entry below is closed-form feasible at each of these masses (checked).
+  payload_rel: [-0.2, 0.0, 0.2, 0.4]
+  # lab robot, through the PLC link, scored from the matched Vicon log like the test line. Outside the
+  # convex hull of the experiment paths' reference positions (measured: `cdprl generalise check`, column
+  # in_hull of the table): gen_lab_5-8 (negative x or y, below home, beyond x = 0.8 m); gen_lab_1-4 inside.
+  lab_lines:
+    - {end: [0.6, 0.6, 0.6], duration_s: 4.0, hold_s: 1.0}
+    - {end: [0.3, 1.0, 0.4], duration_s: 4.0, hold_s: 1.0}
+    - {end: [0.5, 0.3, 0.9], duration_s: 4.0, hold_s: 1.0}
+    - {start: [0.4, 0.2, 0.2], end: [0.2, 0.9, 0.6], duration_s: 4.0, hold_s: 1.0}
+    - {end: [-0.5, 0.5, 0.3], duration_s: 4.0, hold_s: 1.0}
+    - {end: [0.5, -0.6, 0.2], duration_s: 4.0, hold_s: 1.0}
+    - {end: [-0.4, -0.4, -0.3], duration_s: 4.0, hold_s: 1.0}
+    - {end: [1.0, 0.8, 0.6], duration_s: 5.0, hold_s: 1.0}
+  # simulation robot, scored like the validation trajectories (episode = the trajectory). Outside the hull
+  # of the linear and circular training references: gen_line_4 (0.9 m below home), gen_line_5 (1.24 m out),
+  # gen_arc_2 (r = 1.2 m), gen_arc_3 (0.9 m above home); the others inside.
+  sim_lines:
+    - {end: [0.5, 0.5, 0.3], duration_s: 3.0}
+    - {end: [-0.6, 0.3, 0.2], duration_s: 3.0}
+    - {end: [0.6, -0.4, 0.3], duration_s: 3.0}
+    - {end: [0.3, 0.2, -0.9], duration_s: 3.0}
+    - {end: [1.2, 0.3, 0.2], duration_s: 3.0}
+  sim_arcs:                     # horizontal, start at centre + (r, 0, 0), quintic angle profile
+    - {radius: 0.4, direction: ccw, sweep_rad: 3.141592653589793, duration_s: 3.0}
+    - {radius: 1.2, direction: ccw, sweep_rad: 1.5707963267948966, duration_s: 3.0}
+    - {centre: [0.0, 0.0, 0.9], radius: 0.4, direction: cw, sweep_rad: 3.141592653589793, duration_s: 3.0}
+
 figures:
   dpi: 150

@@ -280,6 +280,27 @@ def check_consistency(cfg: dict[str, Any], source: str = "config") -> None:
         for key, val in checks:
             if not _multiple(val, dt):
                 fail(key, f"{val} s is not a multiple of collect.experiment.dt_action {dt} s")
+    gen = cfg.get("generalisation")
+    if gen is not None:
+        seen: dict[str, str] = {}
+        prefixes = {"lab_lines": "gen_lab", "sim_lines": "gen_line", "sim_arcs": "gen_arc"}
+        for key, prefix in prefixes.items():
+            for i, e in enumerate(gen.get(key, [])):
+                where = f"generalisation.{key}[{i}]"
+                name = e.get("name") or f"{prefix}_{i + 1}"
+                if name in seen:
+                    fail(f"{where}.name" if "name" in e else where, f"name {name!r} is also {seen[name]}")
+                seen[name] = where
+                if col is None:
+                    continue
+                kind = {"lab_lines": "experiment", "sim_lines": "linear", "sim_arcs": "circular"}[key]
+                dt = col[kind]["dt_action"]
+                for dkey in ("duration_s", "hold_s"):
+                    val = e.get(dkey)
+                    if val and not _multiple(val, dt):
+                        fail(
+                            f"{where}.{dkey}", f"{val} s is not a multiple of collect.{kind}.dt_action {dt} s"
+                        )
     if tr is not None:
         names = [p["name"] for p in tr["experiment"]["paths"]]
         for i, n in enumerate(names):

@@ -41,7 +41,7 @@ __all__ = [
 ]
 
 Kind = Literal["linear", "circular", "experiment", "test"]
-SetName = Literal["train", "val", "test"]
+SetName = Literal["train", "val", "test", "gen"]
 
 
 def quintic(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -148,7 +148,8 @@ Segment = LineSegment | ArcSegment | DwellSegment
 class Trajectory:
     """A named reference trajectory: consecutive segments, continuous in pose with zero velocity at joins.
 
-    ``kind`` linear | circular | experiment | test; ``set`` train | val | test; ``meta`` holds the config
+    ``kind`` linear | circular | experiment | test; ``set`` train | val | test | gen (held out, the
+    generalisation stage); ``meta`` holds the config
     numbers it was built from (end point, radius, direction, …) for figures and provenance.
     """
 

@@ -25,6 +25,10 @@ $defs:
     items: {type: number}
     minItems: 2
     maxItems: 2
+  gen_name:
+    description: a held-out trajectory's name (unique in the generalisation section)
+    type: string
+    pattern: "^[A-Za-z0-9_]+$"
   robot_name:
     description: robot model NAME (config/robots/NAME.yaml) or a path to a robot YAML
     type: string
@@ -294,6 +298,65 @@ properties:
           host: {type: string, default: ""}
           port: {type: integer, minimum: 1, maximum: 65535, default: 851}
           deadline_ms: {type: number, exclusiveMinimum: 0, default: 40}
+
+  generalisation:
+    description: >-
+      held-out trajectories and true payloads for the generalisation stage (every controller, no retraining);
+      points relative to the evaluated robot's home; entry names default to gen_lab_K, gen_line_K, gen_arc_K
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      payload_rel:
+        description: true payload relative to the nominal mass; replaces the evaluated robot's reality.payload.rel (plant only)
+        type: array
+        items: {type: number, exclusiveMinimum: -1}
+        minItems: 1
+        uniqueItems: true
+        default: [0.0]
+      lab_lines:
+        description: lines on the lab robot through the PLC link, scored from the matched Vicon log like the test line
+        type: array
+        default: []
+        items:
+          type: object
+          additionalProperties: false
+          required: [end, duration_s]
+          properties:
+            name: {$ref: "#/$defs/gen_name"}
+            start: {$ref: "#/$defs/vec3", default: [0.0, 0.0, 0.0]}
+            end: {$ref: "#/$defs/vec3"}
+            duration_s: {$ref: "#/$defs/pos_time"}
+            hold_s: {type: number, minimum: 0, default: 1.0, description: "stay at the end point [s]"}
+      sim_lines:
+        description: lines on the simulation robot (linear timing), scored like the validation trajectories
+        type: array
+        default: []
+        items:
+          type: object
+          additionalProperties: false
+          required: [end]
+          properties:
+            name: {$ref: "#/$defs/gen_name"}
+            start: {$ref: "#/$defs/vec3", default: [0.0, 0.0, 0.0]}
+            end: {$ref: "#/$defs/vec3"}
+            duration_s: {$ref: "#/$defs/pos_time", default: 3.0}
+      sim_arcs:
+        description: horizontal arcs on the simulation robot (circular timing), start at centre + (r cos a0, r sin a0, 0)
+        type: array
+        default: []
+        items:
+          type: object
+          additionalProperties: false
+          required: [radius]
+          properties:
+            name: {$ref: "#/$defs/gen_name"}
+            centre: {$ref: "#/$defs/vec3", default: [0.0, 0.0, 0.0]}
+            radius: {type: number, exclusiveMinimum: 0}
+            direction: {enum: [ccw, cw], default: ccw}
+            start_angle_rad: {type: number, default: 0.0}
+            sweep_rad: {type: number, exclusiveMinimum: 0, maximum: 6.283185307179586, default: 3.141592653589793}
+            duration_s: {$ref: "#/$defs/pos_time", default: 3.0}
 
   figures:
     type: object
