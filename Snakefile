@@ -19,6 +19,7 @@ include: "workflow/rules/collect.smk"
 include: "workflow/rules/train.smk"
 include: "workflow/rules/evaluate.smk"
 include: "workflow/rules/lab.smk"
+include: "workflow/rules/generalise.smk"
 include: "workflow/rules/figures.smk"
 
 

@@ -19,10 +19,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "merge": ("cdprl.commands.merge", "merge dataset shards into one dataset"),
     "train": ("cdprl.commands.train", "train an IQL policy on a dataset"),
     "evaluate": ("cdprl.commands.evaluate", "evaluate controllers and policies on validation trajectories"),
+    "generalise": (
+        "cdprl.commands.generalise",
+        "held-out trajectories and payloads, every controller: check | run | table",
+    ),
     "figures": ("cdprl.commands.figures", "draw a figure or table from its data file"),
     "lab": ("cdprl.commands.lab", "hardware stage: record | match | dataset | evaluate"),
     "runs": ("cdprl.commands.runs", "index and diff runs"),
-    "bench": ("cdprl.commands.bench", "benchmarks: kinematics | plant | collect | iql | lab"),
+    "bench": ("cdprl.commands.bench", "benchmarks: kinematics | plant | collect | iql | lab | generalise"),
     "diagnose": ("cdprl.commands.diagnose", "diagnostics: bc (filtered behaviour cloning in closed loop)"),
 }
 

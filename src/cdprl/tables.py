@@ -237,12 +237,13 @@ class Claim:
     criteria: list[str]
     checks: list[tuple[str, bool, str]] = field(default_factory=list)  # (check, passed, numbers)
     missing: list[str] = field(default_factory=list)
+    words: tuple[str, str] = ("REPRODUCED", "NOT REPRODUCED")  # verdict when all checks pass / not
 
     @property
     def verdict(self) -> str:
         if self.missing:
             return "NOT EVALUATED"
-        return "REPRODUCED" if all(ok for _, ok, _ in self.checks) else "NOT REPRODUCED"
+        return self.words[0] if all(ok for _, ok, _ in self.checks) else self.words[1]
 
 
 def claim_c1(cells: Sequence[ResultCell], close_frac: float = 0.2, metric: str = "rms_mm") -> Claim:

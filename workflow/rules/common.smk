@@ -218,6 +218,80 @@ def lab_targets():
     ]
 
 
+# ---- generalisation stage (workflow/rules/generalise.smk) ---------------------------------------------
+# Only these rules see the `generalisation` section, each branch only its own lists: changing it reruns
+# the generalisation jobs (and the table, figure and summary built from them), nothing upstream.
+GEN_KEYS = (
+    "robot",
+    "lab_robot",
+    "plant",
+    "mdp",
+    "collect",
+    "trajectories",
+    "evaluate",
+    "lab",
+    "feasibility",
+)
+GEN_LISTS = {"lab": ("lab_lines",), "sim": ("sim_lines", "sim_arcs")}
+GEN_LAB_BASELINES = ("open_loop", "open_loop_tension", "calibrated")
+GEN_SIM_BASELINES = ("open_loop", "open_loop_tension", "behaviour_max")
+
+
+def gen_cfg_json(branch):
+    """Config sections of a generalisation rule: GEN_KEYS + the generalisation section reduced to the
+    payloads and ``branch``'s lists."""
+    sub = subset(config, GEN_KEYS)
+    gen = config.get("generalisation") or {}
+    sub["generalisation"] = {
+        k: v for k, v in gen.items() if k == "payload_rel" or k in GEN_LISTS[branch]
+    }
+    return json.dumps(sub, sort_keys=True, separators=(",", ":"))
+
+
+def gen_branches():
+    """The branches with held-out trajectories in the config."""
+    gen = config.get("generalisation") or {}
+    return [b for b, keys in GEN_LISTS.items() if any(gen.get(k) for k in keys)]
+
+
+def generalise_runs():
+    """One rows CSV per (branch, controller or policy, seed): baselines at the first seed, DRL per seed."""
+    out, base = [], f"{OUT}/generalisation"
+    if "lab" in gen_branches():
+        out += [f"{base}/lab/{c}_seed{SEEDS[0]}.csv" for c in GEN_LAB_BASELINES]
+        out += [f"{base}/lab/drl_seed{s}.csv" for s in SEEDS]
+    if "sim" in gen_branches():
+        out += [f"{base}/sim/{c}_seed{SEEDS[0]}.csv" for c in GEN_SIM_BASELINES]
+        out += [
+            f"{base}/sim/drl_{p}_seed{s}.csv"
+            for p in config["iql"]["policies"]
+            for s in SEEDS
+        ]
+    return out
+
+
+def gen_lab_args(wc, input):
+    """``--policy DIR --policy-name experiment`` (drl), ``--dataset FILE`` (calibrated) or nothing."""
+    arg = lab_eval_arg(wc.controller, input.policy)
+    return f"{arg} --policy-name experiment" if wc.controller == "drl" else arg
+
+
+def generalise_table_files():
+    return [] if not gen_branches() else [f"{OUT}/tables/generalisation.csv"]
+
+
+def generalise_targets():
+    """The generalisation table and its figure (nothing when the config lists no held-out trajectory)."""
+    if not gen_branches():
+        return []
+    return [
+        f"{OUT}/tables/generalisation.csv",
+        f"{OUT}/tables/generalisation.md",
+        *figure_files("fig_generalisation"),
+        f"{OUT}/figures/fig_generalisation.csv",
+    ]
+
+
 # ---- figures, tables, summary, run index (workflow/rules/figures.smk) --------------------------------
 def fig8_series():
     """Series of Fig. 8: open loop and each policy at the first seed (one file per source)."""
@@ -293,4 +367,5 @@ def all_targets():
         *evaluate_targets(),
         *lab_targets(),
         *figure_targets(),
+        *generalise_targets(),
     ]

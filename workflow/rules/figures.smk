@@ -118,6 +118,7 @@ rule tables:
         sidecars=policy_sidecars(),
         lab_metrics=lab_eval_files(),
         lab_logs=experiment_logs(),
+        generalisation=generalise_table_files(),
         src=SRC_FILES,
     output:
         results=f"{OUT}/tables/results_table.csv",
@@ -148,9 +149,12 @@ rule tables:
         close_frac=config["figures"]["c1_close_frac"],
         context=summary_context(),
         outdir=lambda wc, output: os.path.dirname(output.results),
+        gen=lambda wc, input: (
+            f"--generalisation {input.generalisation}" if input.generalisation else ""
+        ),
     shell:
         "cdprl figures tables --eval {input.evals} --sidecars {input.sidecars} --outdir {params.outdir}"
-        " --lab-metrics {input.lab_metrics} --lab-logs {input.lab_logs}"
+        " --lab-metrics {input.lab_metrics} --lab-logs {input.lab_logs} {params.gen}"
         " --summary {output.summary} --close-frac {params.close_frac} --context {params.context:q}"
         " --prov {output.prov} > {log} 2>&1"
 

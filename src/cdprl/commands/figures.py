@@ -4,6 +4,7 @@ or write the tables and the claims summary.
     cdprl figures NAME [--inputs RESULT ...] --data DATA --out PATH_WITHOUT_EXT [--dpi N] [--prov P]
     cdprl figures tables --eval CSV ... --sidecars policy.json ... --outdir DIR --summary summary.md
         [--lab-metrics metrics.json ... --lab-logs log.csv ...]   (the experiment stage: C2-C4)
+        [--generalisation generalisation.csv]                     (claim G)
     cdprl figures tables --lab-metrics metrics.json ... --outdir DIR   (lab_table.{csv,md} only)
 """
 
@@ -35,6 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--context", default="{}", help="JSON object of run facts printed in the summary")
     g.add_argument("--lab-metrics", nargs="+", default=[], help="test-line metrics.json files (C2, C3)")
     g.add_argument("--lab-logs", nargs="+", default=[], help="experiment policies' log.csv files (C4)")
+    g.add_argument("--generalisation", default=None, help="generalisation table CSV (claim G)")
+    g.add_argument("--g-margin", type=float, default=0.1, help="G: allowed rise of the DRL/open-loop ratio")
 
 
 def _tables(args: argparse.Namespace) -> list[str]:
@@ -72,10 +75,21 @@ def _tables(args: argparse.Namespace) -> list[str]:
     if args.lab_metrics or args.lab_logs:
         from cdprl.lab.claims import claim_c2, claim_c3, claim_c4, lab_markdown, lab_table, load_lab_metrics
 
-        lab_cells = lab_table(load_lab_metrics(sorted(args.lab_metrics))) if args.lab_metrics else []
+        lab_rows = load_lab_metrics(sorted(args.lab_metrics)) if args.lab_metrics else []
+        lab_cells = lab_table(lab_rows) if lab_rows else []
         claims += [claim_c2(lab_cells), claim_c3(lab_cells, args.close_frac), claim_c4(sorted(args.lab_logs))]
         if lab_cells:
             lab_md = ["## Experiment: test line (Fig. 10)", "", *lab_markdown(lab_cells)]
+    if args.generalisation:
+        from cdprl.generalise import claim_g, read_table
+        from cdprl.lab.claims import load_lab_metrics
+
+        lab_rows = load_lab_metrics(sorted(args.lab_metrics)) if args.lab_metrics else []
+        g, g_md = claim_g(
+            read_table([args.generalisation]), load_eval_rows(sorted(args.eval)), lab_rows, args.g_margin
+        )
+        claims.append(g)
+        lab_md += g_md
     write_summary(args.summary, cells, claims, json.loads(args.context), extra=lab_md)
     for c in claims:
         print(f"{c.name}: {c.verdict}")
@@ -86,7 +100,8 @@ def main(args: argparse.Namespace) -> int:
     if args.name == TABLES:
         written = _tables(args)
         inputs = [*args.eval, *args.sidecars, *args.lab_metrics, *args.lab_logs]
-        params = {"name": TABLES, "close_frac": args.close_frac}
+        inputs += [args.generalisation] if args.generalisation else []
+        params = {"name": TABLES, "close_frac": args.close_frac, "g_margin": args.g_margin}
     else:
         if not (args.data and args.out):
             raise CdprlError(f"{args.name}: need --data and --out")

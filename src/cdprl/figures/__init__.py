@@ -28,6 +28,7 @@ FIGURES: dict[str, str] = {
     "fig10_testline": "cdprl.figures.fig10_testline",
     "fig11_estimation": "cdprl.figures.fig11_estimation",
     "fig4_6_timing": "cdprl.figures.fig_timing",
+    "fig_generalisation": "cdprl.figures.fig_generalisation",
 }
 # figures whose data file is built from result files by ``module.build(inputs, data, **options)``
 BUILD_OPTIONS: dict[str, dict[str, str]] = {
@@ -38,6 +39,7 @@ BUILD_OPTIONS: dict[str, dict[str, str]] = {
     "fig10_testline": {},
     "fig11_estimation": {},
     "fig4_6_timing": {},
+    "fig_generalisation": {},
 }
 
 
