@@ -49,10 +49,10 @@ bench: env
 # Regenerate the CI figure baselines (tests/baseline/ci) after an intended change: run the CI profile into a
 # fresh temporary outdir, then copy its figure/table data files and PNGs plus versions.json. Review the git
 # diff of tests/baseline/ before committing it.
-bless: env
+bless: env  # all baselines; ONLY='GLOB ...' (quoted) adds/replaces just the matching files
 	@out=$$(mktemp -d); \
 	$(BIN)/snakemake --cores $(CORES) --configfile config/ci.yaml --config outdir=$$out/ci -q && \
-	$(BIN)/python -m cdprl.figures.baseline bless $$out/ci && echo "ran in $$out/ci"
+	$(BIN)/python -m cdprl.figures.baseline bless $$out/ci $(if $(ONLY),--only $(ONLY)) && echo "ran in $$out/ci"
 
 clean:
 	rm -rf results .snakemake

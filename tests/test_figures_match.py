@@ -86,3 +86,38 @@ def test_replay_branch_gives_the_emulated_dataset(ci_run, tmp_path):
     ours, theirs = read_dataset(out / "lab" / "dataset.h5"), read_dataset(ci_run / "lab" / "dataset.h5")
     assert ours.content_hash == theirs.content_hash
     assert ours.n > 0 and ours.n_episodes == len(rows)
+
+
+def _dry_run_jobs(ci_run: Path, extra: Path) -> set[str]:
+    """Rules a dry run would execute after the CI run with ``extra`` merged over config/ci.yaml."""
+    import re
+
+    cmd = [
+        str(BIN / "snakemake"),
+        "-n",
+        "--configfile",
+        "config/ci.yaml",
+        str(extra),
+        "--config",
+        f"outdir={ci_run}",
+    ]
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    return set(re.findall(r"^(?:local)?rule (\w+):", res.stdout, flags=re.M))
+
+
+@pytest.mark.slow
+def test_generalisation_change_reruns_only_its_jobs(ci_run, tmp_path):
+    """After a complete run, a change of the generalisation section alone reruns only the generalisation
+    jobs and what is built from their table (its figure, summary.md with claim G), never collection,
+    training, evaluation or the lab recordings; a change of the simulation lists leaves the lab jobs be."""
+    downstream = {"generalise_table", "fig_generalisation", "tables", "all"}
+    pay = tmp_path / "payload.yaml"
+    pay.write_text("generalisation:\n  payload_rel: [0.0, 0.2]\n")
+    jobs = _dry_run_jobs(ci_run, pay)
+    gen = {"generalise_check", "generalise_lab", "generalise_sim_baseline", "generalise_sim_policy"}
+    assert jobs == gen | downstream, jobs
+    sim = tmp_path / "sim.yaml"
+    sim.write_text("generalisation:\n  sim_lines:\n    - {end: [0.5, -0.4, 0.3], duration_s: 3.0}\n")
+    jobs = _dry_run_jobs(ci_run, sim)
+    assert jobs == {"generalise_check", "generalise_sim_baseline", "generalise_sim_policy"} | downstream, jobs

@@ -13,7 +13,11 @@ Three layers (project notes on Snakemake §7):
 Command line::
 
     python -m cdprl.figures.baseline check RUN_OUTDIR [--baseline tests/baseline/ci] [--diff-dir DIR]
-    python -m cdprl.figures.baseline bless RUN_OUTDIR [--baseline tests/baseline/ci]
+    python -m cdprl.figures.baseline bless RUN_OUTDIR [--baseline tests/baseline/ci] [--only GLOB ...]
+
+``--only`` blesses just the run's files matching the globs (relative paths, e.g. ``'*generalisation*'``):
+they are added or replaced, every other baseline file is left as it is; the recorded versions must equal
+the current ones (the images would otherwise be blessed against other pixels).
 
 ``make bless`` runs the CI profile (``config/ci.yaml``) and then ``bless results/ci``.
 """
@@ -191,10 +195,27 @@ def check(
     return rep
 
 
-def bless(outdir: str | os.PathLike, baseline: str | os.PathLike = BASELINE) -> list[str]:
-    """Replace ``baseline`` by the data files and PNGs of run ``outdir`` plus ``versions.json``."""
+def bless(
+    outdir: str | os.PathLike, baseline: str | os.PathLike = BASELINE, only: list[str] | None = None
+) -> list[str]:
+    """Replace ``baseline`` by the data files and PNGs of run ``outdir`` plus ``versions.json``; with
+    ``only`` (globs on the relative paths), add or replace just the matching files."""
+    from fnmatch import fnmatch
+
     run, base = Path(outdir), Path(baseline)
     files = data_files(run) + image_files(run)
+    if only:
+        files = [f for f in files if any(fnmatch(f, g) for g in only)]
+        if not files:
+            raise SystemExit(f"bless: no figure data in {run} matches {only}")
+        vfile = base / VERSIONS
+        recorded = json.loads(vfile.read_text()) if vfile.is_file() else None
+        if recorded != versions():
+            raise SystemExit(f"bless --only: versions {versions()} != recorded {recorded}: bless all instead")
+        for rel in files:
+            (base / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(run / rel, base / rel)
+        return files
     if not files:
         raise SystemExit(f"bless: no figure data in {run}")
     for sub in ("figures", "tables"):
@@ -215,9 +236,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("outdir", help="the run's outdir (e.g. results/ci)")
     p.add_argument("--baseline", default=str(BASELINE))
     p.add_argument("--diff-dir", default=None, help="where diff images go (default: a new temporary folder)")
+    p.add_argument("--only", nargs="+", default=None, help="bless: only the run's files matching these globs")
     a = p.parse_args(argv)
     if a.action == "bless":
-        files = bless(a.outdir, a.baseline)
+        files = bless(a.outdir, a.baseline, a.only)
         print(f"blessed {len(files)} files into {a.baseline} ({versions()})")
         return 0
     rep = check(a.outdir, a.baseline, a.diff_dir)
