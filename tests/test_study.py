@@ -32,11 +32,11 @@ def _run(root: Path, name: str, drl=(6.0, 1.0), ol=(15.0, 0.0), drl_rms=8.0, ol_
     (root / "ov").mkdir(exist_ok=True)
     (root / "ov" / f"{name}.yaml").write_text(f"outdir: {out}\nseeds: [0, 1, 2, 3, 4]\n")
     rows = [
-        ("open_loop", "end_mm", 5, ol[0], ol[1], ""),
-        ("open_loop", "rms_mm", 5, ol_rms, 0.0, ""),
-        ("calibrated", "end_mm", 5, 1.5, 0.0, ""),
-        ("drl", "end_mm", 5, drl[0], drl[1], ""),
-        ("drl", "rms_mm", 5, drl_rms, 0.5, ""),
+        ("open_loop", "end_mm", 5, ol[0], ol[1], "", "0/5"),
+        ("open_loop", "rms_mm", 5, ol_rms, 0.0, "", "0/5"),
+        ("calibrated", "end_mm", 5, 1.5, 0.0, "", "0/5"),
+        ("drl", "end_mm", 5, drl[0], drl[1], "", "0/5"),
+        ("drl", "rms_mm", 5, drl_rms, 0.5, "", "0/5"),
     ]
     write_csv(root / out / "tables" / "lab_table.csv", LAB_COLUMNS, rows)
     return f"ov/{name}.yaml"

@@ -292,12 +292,13 @@ class Claim:
     checks: list[tuple[str, bool, str]] = field(default_factory=list)  # (check, passed, numbers)
     missing: list[str] = field(default_factory=list)
     terminated: dict[str, str] = field(default_factory=dict)  # check -> its terminated evidence
+    words: tuple[str, str] = ("REPRODUCED", "NOT REPRODUCED")  # verdict when all checks pass / not
 
     @property
     def verdict(self) -> str:
         if self.missing:
             return "NOT EVALUATED"
-        return "REPRODUCED" if all(ok for _, ok, _ in self.checks) else "NOT REPRODUCED"
+        return self.words[0] if all(ok for _, ok, _ in self.checks) else self.words[1]
 
     def check(self, name: str, ok: bool, numbers: str, evidence: Sequence[ResultCell]) -> None:
         """Add a check on the cells ``evidence``; it fails if any of them holds a terminated episode."""

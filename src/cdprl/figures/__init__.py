@@ -29,6 +29,7 @@ FIGURES: dict[str, str] = {
     "fig11_estimation": "cdprl.figures.fig11_estimation",
     "fig4_6_timing": "cdprl.figures.fig_timing",
     "fig_design_ablations": "cdprl.figures.fig_design_ablations",
+    "fig_generalisation": "cdprl.figures.fig_generalisation",
 }
 # figures whose data file is built from result files by ``module.build(inputs, data, **options)``
 BUILD_OPTIONS: dict[str, dict[str, str]] = {
@@ -39,6 +40,7 @@ BUILD_OPTIONS: dict[str, dict[str, str]] = {
     "fig10_testline": {},
     "fig11_estimation": {},
     "fig4_6_timing": {},
+    "fig_generalisation": {},
 }
 
 
