@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from test_hw_ads import FirstOrderPlant
+from test_hw_ads import FirstOrderPlant, plant_observation
 
 from cdprl.cli import main as cli
 from cdprl.config import load_config
@@ -230,7 +230,14 @@ def test_live_loop_stops_on_a_non_finite_action_without_writing_it():
         clock = LockstepClock(plc)
         with AdsPlcLink(plc.net_id, plc.ip, timeout_ms=1000) as link:
             clock.sleep(19 * 0.002)
-            loop = LiveLoop(link, policy, clock=clock, policy_time_s=5e-4, plc_cycle0=0)
+            loop = LiveLoop(
+                link,
+                policy,
+                clock=clock,
+                policy_time_s=5e-4,
+                plc_cycle0=0,
+                observation=plant_observation(),
+            )
             log = loop.run(10)
             clock.sleep(0.2)
         assert (

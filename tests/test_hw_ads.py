@@ -21,6 +21,8 @@ from cdprl.hardware.replay import plc_log_to_scope_channels
 from cdprl.hardware.safety import SafetyError, SafetyGuard, SafetyLimits
 from cdprl.hardware.symbols import PlcSymbols
 from cdprl.hardware.tc3scope import write_tc3_scope_csv
+from cdprl.mdp import PlcObservation
+from cdprl.trajectory import Sampled
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -55,6 +57,17 @@ class FirstOrderPlant:
         tension = 100.0 + 1e4 * (ref_len - self.enc)
         pose = np.r_[p_a + np.array([0.0, 0.0, -0.002]), 0.0, 0.0, 0.0]
         return PlantOutput(ref_len, self.enc.copy(), tension, pose, p_r)
+
+
+def plant_observation(per_action: int = 20, seconds: float = 10.0, t_move: float = 0.5) -> PlcObservation:
+    """The loop's state builder over :class:`FirstOrderPlant`'s reference (2 ms samples, 0.3 mm bound)."""
+    dt = FirstOrderPlant.dt_s
+    t = np.arange(round(seconds / dt) + 1) * dt
+    pos = np.zeros((len(t), 6))
+    pos[:, :3] = [FirstOrderPlant(t_move).ref(x) for x in t]
+    z = np.zeros_like(pos)
+    ref = Sampled(t, pos, z, z, np.zeros(len(t), int), np.zeros(len(t), bool))
+    return PlcObservation(ref, per_action, 3e-4)
 
 
 @pytest.fixture
@@ -126,7 +139,7 @@ def _settle(p: EmulatedPlc) -> np.ndarray:
 
 def test_live_loop_end_to_end(plc):
     with _link(plc) as link:
-        loop = LiveLoop(link, lambda obs: np.array([1e-4, -1e-4, 0.5e-4]))
+        loop = LiveLoop(link, lambda obs: np.array([1e-4, -1e-4, 0.5e-4]), observation=plant_observation())
         t0 = time.perf_counter()
         log = loop.run(30)  # 1.2 s of 40 ms cycles
         wall = time.perf_counter() - t0
@@ -150,7 +163,9 @@ def test_live_loop_end_to_end(plc):
 def test_step_clip_and_cumulative_bound(plc):
     guard = SafetyGuard(SafetyLimits(max_step_m=0.3e-3, max_cum_m=1e-3))
     with _link(plc) as link:
-        log = LiveLoop(link, lambda obs: np.array([5e-3, -0.1e-3, 0.0]), guard).run(6)
+        log = LiveLoop(
+            link, lambda obs: np.array([5e-3, -0.1e-3, 0.0]), guard, observation=plant_observation()
+        ).run(6)
     acts = np.array(log.column("action_m").tolist())
     np.testing.assert_allclose(acts[:3, 0], 0.3e-3)  # clipped per step
     np.testing.assert_allclose(acts[3, 0], 0.1e-3)  # then the cumulative bound (1 mm)
@@ -171,7 +186,7 @@ def test_missed_deadline_holds_last_safe_command(plc):
         return np.array([1e-4, 0.0, 0.0])
 
     with _link(plc) as link:
-        loop = LiveLoop(link, policy, deadline_s=0.030)
+        loop = LiveLoop(link, policy, deadline_s=0.030, observation=plant_observation())
         log = loop.run(8)
     held = log.column("held")
     assert not log.stopped
@@ -192,7 +207,7 @@ def test_link_drop_ends_in_safe_stop_without_half_applied_command(plc):
         return np.array([1e-4, 2e-4, 0.0])
 
     with _link(plc) as link:
-        loop = LiveLoop(link, policy)
+        loop = LiveLoop(link, policy, observation=plant_observation())
         t0 = time.perf_counter()
         log = loop.run(20)
         assert time.perf_counter() - t0 < 1.5  # fails within the 30 ms timeout, no hang
@@ -223,7 +238,9 @@ class DropAfterWrites:
 
 def test_link_drop_before_read_stops(plc):
     with _link(plc) as link:
-        log = LiveLoop(DropAfterWrites(link, plc, 3), lambda obs: np.full(3, 1e-4)).run(25)
+        log = LiveLoop(
+            DropAfterWrites(link, plc, 3), lambda obs: np.full(3, 1e-4), observation=plant_observation()
+        ).run(25)
     assert log.stopped and "cycle 3" in log.stop_reason and "read failed" in log.stop_reason
     assert len(log.records) == 3
     time.sleep(0.1)

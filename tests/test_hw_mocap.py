@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from test_hw_ads import plant_observation
 
 from cdprl.hardware.interfaces import MocapSource, PlcLog
 from cdprl.hardware.live import LiveLoop
@@ -243,7 +244,13 @@ def test_replay_link_follows_the_injected_clock():
 def test_live_loop_runs_on_the_replay_backend():
     link = ReplayPlcLink(_plc_log(200))
     with link:
-        log = LiveLoop(link, lambda obs: obs[16:19] * 0 + 1e-4, period_s=0.01, deadline_s=0.008).run(5)
+        log = LiveLoop(
+            link,
+            lambda obs: obs[16:19] * 0 + 1e-4,
+            period_s=0.01,
+            deadline_s=0.008,
+            observation=plant_observation(5),
+        ).run(5)
     assert not log.stopped and [w[2] for w in link.writes] == [1, 2, 3, 4, 5]
     np.testing.assert_allclose(link.writes[-1][1], 1e-4)
 
@@ -272,7 +279,7 @@ def test_live_loop_reanchors_after_a_stall_instead_of_bursting():
     clock = FakeClock(0.0)
     link = StallingLink(_plc_log(500), clock)
     with link:
-        loop = LiveLoop(link, lambda obs: np.zeros(3), clock=clock)
+        loop = LiveLoop(link, lambda obs: np.zeros(3), clock=clock, observation=plant_observation())
         log = loop.run(6)
     assert loop.overruns == 1 and not log.stopped
     late = log.column("late_s")

@@ -9,7 +9,7 @@ import shutil
 
 import numpy as np
 import pytest
-from test_hw_ads import FirstOrderPlant
+from test_hw_ads import FirstOrderPlant, plant_observation
 
 from cdprl.config import load_config
 from cdprl.dataset import read_dataset
@@ -21,7 +21,7 @@ from cdprl.hardware.lockstep import LatentLink, LockstepClock
 from cdprl.iql import PRESETS
 from cdprl.lab.build import build_dataset
 from cdprl.lab.recordings import LOOP_FILE, MOCAP_FILE, episode_dirs, read_loop_log
-from cdprl.rollout import reward_mm
+from cdprl.mdp import reward_mm
 
 pytestmark = pytest.mark.timeout(180)
 DT = 0.002
@@ -58,7 +58,14 @@ def _loop_records(seed: int):
         with AdsPlcLink(plc.net_id, plc.ip, timeout_ms=1000) as ads:
             link = LatentLink(ads, clock, np.random.default_rng(seed))
             clock.sleep(19 * DT)  # first read after cycle 20: the start of action cycle 1
-            loop = LiveLoop(link, lambda obs: np.full(3, 1e-4), clock=clock, policy_time_s=5e-4, plc_cycle0=0)
+            loop = LiveLoop(
+                link,
+                lambda obs: np.full(3, 1e-4),
+                clock=clock,
+                policy_time_s=5e-4,
+                plc_cycle0=0,
+                observation=plant_observation(),
+            )
             return loop.run(8).records
     finally:
         plc.stop()

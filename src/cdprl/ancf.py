@@ -155,7 +155,7 @@ class FlexiblePlant(ElasticPlant):
         return s
 
     # ---------------------------------------------------------------- stepping
-    def _chunk_start(self, enc_cmd_end: np.ndarray, duration: float, now: PlantState | None = None) -> None:
+    def start_chunk(self, enc_cmd_end: np.ndarray, duration: float, now: PlantState | None = None) -> None:
         """Ramp the (kinematic) winch command to ``enc_cmd_end`` over ``duration`` s; pulley path update;
         axial damping rescaled for the chunk's mid-point length (module doc)."""
         self._cmd_prev = self.cmd

@@ -258,7 +258,7 @@ class ElasticPlant:
         da = r.cable["damping_ratio"] * tm.stiffness
         axes = exu.Vector3DList([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
         # winches and drives: one node with the m paid-out lengths u_i and a clock coordinate tau = t (unit
-        # velocity, no force acts on it), one ObjectGenericODE2 for all drives (see _chunk_start):
+        # velocity, no force acts on it), one ObjectGenericODE2 for all drives (see start_chunk):
         #   M_w u'' + K_vel (u' - v tau') + K_v K_vel (u - v tau) = K_v K_vel (c0 - v t0) + hold + cable,
         # i.e. the ramped command c(t) = c0 + v (t - t0) without command coordinates or constraints
         n_dof = m + 1
@@ -367,8 +367,10 @@ class ElasticPlant:
         return s
 
     # ---------------------------------------------------------------- stepping
-    def _chunk_start(self, enc_cmd_end: np.ndarray, duration: float, now: PlantState | None = None) -> None:
-        """At a chunk boundary: PI update of the drives; ramp the commands to ``enc_cmd_end``; pulley path.
+    def start_chunk(self, enc_cmd_end: np.ndarray, duration: float, now: PlantState | None = None) -> None:
+        """At a chunk boundary: PI update of the drives; ramp the commands to ``enc_cmd_end`` (encoder
+        lengths (m,) [m]) over the next ``duration`` s; pulley path.  :meth:`advance` and :meth:`run` call
+        it themselves; on its own (then :meth:`solve_steps`) it times the solver without them.
 
         ``now``: the state at this instant if already read (saves re-reading the winches and the pose).
         """
@@ -412,7 +414,10 @@ class ElasticPlant:
             raise CdprlError(f"plant: chunk {duration} s is not a multiple of the step {self.dt} s")
         return n
 
-    def _solve(self, t_end: float, n_steps: int) -> None:
+    def solve_steps(self, t_end: float, n_steps: int) -> None:
+        """One solver call to ``t_end`` [s] in ``n_steps`` steps with the drives as last set
+        (:meth:`start_chunk`), no chunk boundary inside and no state read; :class:`PlantFailure` if the
+        solver fails.  The bare solver under :meth:`advance` and :meth:`run`."""
         self.solver.it.endTime = t_end
         self.solver.it.numberOfSteps = n_steps
         try:
@@ -432,12 +437,12 @@ class ElasticPlant:
         itself when the contraction is poor.
         """
         n = self._steps(duration)
-        self._chunk_start(enc_cmd_end, duration)
+        self.start_chunk(enc_cmd_end, duration)
         if not self._advance_hook:
             self.mbs.SetPreStepUserFunction(self._advance_pre_step)
             self._advance_hook = True
         self._keep_jacobian = self._has_jacobian
-        self._solve(self.t + duration, n)
+        self.solve_steps(self.t + duration, n)
         self._has_jacobian = True
         self.t = round(self.t + duration, 12)
         return self.state()
@@ -508,7 +513,7 @@ class ElasticPlant:
         self._advance_hook = False
         failure: PlantFailure | None = None
         try:
-            self._solve(t0 + n_chunks * chunk, n_chunks * self._steps(chunk))
+            self.solve_steps(t0 + n_chunks * chunk, n_chunks * self._steps(chunk))
         except PlantFailure as exc:
             failure = exc
         finally:
@@ -533,7 +538,7 @@ class ElasticPlant:
         def on_boundary(k: int) -> None:
             self.t = round(t0 + k * chunk, 12)
             now = self.state()
-            self._chunk_start(on_chunk(k, now), chunk, now)
+            self.start_chunk(on_chunk(k, now), chunk, now)
 
         failure = self._solve_chunks(on_boundary, t0, chunk, n_chunks)
         if failure is not None:
@@ -652,17 +657,20 @@ class ElasticPlant:
         """The sensor readings now (draws the tension noise)."""
         frame = self._last_frame = self._frame()
         st = self._last_state = self._reading(
-            self.t, frame, self._winch(), self._tensions(), self._tension_noise()
+            self.t, frame, self._winch(), self._tensions(), self.tension_noise()
         )
         return st
 
-    def _tension_noise(self, rows: int | None = None) -> np.ndarray | None:
+    def tension_noise(self, rows: int | None = None) -> np.ndarray | None:
         """The tension sensors' noise [N] of one reading (m,), or of ``rows`` readings (rows, m): the same
-        draws as that many single calls; None without noise (draws nothing)."""
+        draws as that many single calls; None without noise (draws nothing).  Each :meth:`state` draws one;
+        a caller of :meth:`run_schedule` draws them itself, in the order of the step-by-step path."""
         sigma = self.true.tension_sigma
         if sigma <= 0:
             return None
         return self.rng.normal(size=self.m if rows is None else (rows, self.m)) * sigma
+
+    _tension_noise = tension_noise  # the name before it was public
 
     def _reading(
         self,

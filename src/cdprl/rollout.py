@@ -1,37 +1,29 @@
 """Rollout engine: one episode of (trajectory, base controller, compensation policy) through the plant.
 
-Timeline of the compensated controller (paper §3.1-3.2, eq. 16-17), action cycle k at t_k = k * dt_action:
-
-* at t_k the state s_k is observed (eq. state of §2.4, 30 values):
-  [encoders at t_{k-1} (m), encoders at t_k (m), p_ref when the action just decided completes (3),
-  measured tensions at t_k (m), the action to be performed in this cycle (3)];
-* the policy decides act_k; with the one-cycle delay (``delay`` = 1) it is *performed* in cycle k + 1;
-* during a cycle the commanded pose is p_a(t) = p_r(t) + act_cum + (i / n) act_exec (eq. 16-17), the
-  executing action spread over the n command segments; act_cum then absorbs it;
-* reward (eq. 10) r_k = -||p(t_{k+1}) - p_r(t_{k+1})|| - c act_exec^T act_exec, in millimetres.
-
-The plant is advanced in chunks (``Timing.chunk``, a divisor of the action cycle); the command ramps
-linearly inside a chunk, which is the PLC interpolating its segments.
+The timeline of the compensated controller (the §2.4 state, the one-cycle action delay, eq. 16-17's
+cumulative and executing action, the eq. 10 reward) is :class:`cdprl.mdp.Timeline`; this module runs it
+against the plant.  The plant is advanced in chunks (``Timing.chunk``, a divisor of the action cycle); the
+command ramps linearly inside a chunk, which is the PLC interpolating its segments.  Two paths give the
+same bits: step by step (:meth:`ElasticPlant.run`, the policy called at every cycle start), and scheduled
+(a policy that reads only the reference, every command decided first, one :meth:`ElasticPlant.run_schedule`).
 """
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from cdprl.control import Controller, OpenLoopPath
 from cdprl.errors import CdprlError, NonFiniteError
+from cdprl.mdp import OBS_DIM, Timeline
 from cdprl.plant import ElasticPlant, PlantFailure, PlantState, Readings
 from cdprl.reality import TrueModel
 from cdprl.robot import Robot
 from cdprl.trajectory import Trajectory, sample
 
 __all__ = [
-    "OBS_DIM",
     "Episode",
     "EpisodeTerminated",
     "Guards",
@@ -41,12 +33,8 @@ __all__ = [
     "chunks_per_action",
     "episode_steps",
     "guard_violation",
-    "observations",
-    "reward_mm",
     "rollout",
 ]
-
-OBS_DIM = 30
 
 
 class EpisodeTerminated(CdprlError):
@@ -121,14 +109,6 @@ def check_guards(robot: Robot, s: PlantState, guards: Guards) -> None:
         raise EpisodeTerminated(hit[1])
 
 
-def observations(
-    enc_prev: np.ndarray, enc: np.ndarray, p_done: np.ndarray, ten: np.ndarray, nxt: np.ndarray, bound: float
-) -> np.ndarray:
-    """States (n, 30) of §2.4: encoders at t_{k-1} and t_k [m], p_ref when the action decided now
-    completes [m], measured tensions [N], the action to be performed in this cycle / bound."""
-    return np.hstack([enc_prev, enc, p_done, ten, nxt / bound])
-
-
 def chunks_per_action(timing: Timing) -> int:
     """Number n of plant chunks per action cycle (``dt_action = n chunk``), else :class:`CdprlError`."""
     n_sub = int(round(timing.dt_action / timing.chunk))
@@ -142,11 +122,6 @@ def chunks_per_action(timing: Timing) -> int:
 def episode_steps(timing: Timing, traj: Trajectory) -> int:
     """Action cycles of an episode: ``timing.steps``, or the trajectory's duration / dt_action."""
     return timing.steps if timing.steps is not None else int(round(traj.duration / timing.dt_action))
-
-
-def reward_mm(p: np.ndarray, p_ref: np.ndarray, executed_m: np.ndarray, c: float) -> float:
-    """Eq. (10) in millimetres: -||p - p_ref|| - c act^T act (positions, action in m)."""
-    return -1e3 * float(np.linalg.norm(p - p_ref)) - c * float(np.sum((1e3 * executed_m) ** 2))
 
 
 Policy = Callable[[np.ndarray, dict], np.ndarray]  # (obs (30,), ref info) -> act [m] (3,)
@@ -193,180 +168,192 @@ def rollout(
     the action cycle; a guard or solver failure instead ends the episode (``terminated``, ``reason``).
     """
     n_sub = chunks_per_action(timing)
-    ref = sample(traj, timing.chunk)
-    n_ref = ref.t.shape[0]
-    steps = episode_steps(timing, traj)
-    n_chunks = steps * n_sub
-
-    def at(j: int) -> int:  # reference index of chunk boundary j (held at the end pose afterwards)
-        return min(j, n_ref - 1)
-
-    fixed_cmds = None
-    if controller.kind != "open_loop":  # tension form: compensation-free, precompute the whole command
-        idx = np.minimum(np.arange(n_chunks + 1), n_ref - 1)
-        fixed_cmds = controller.commands(ref.pos[idx], ref.vel[idx], ref.acc[idx])
-        if policy is not None:
-            raise CdprlError("the compensated (DRL) controller uses the open-loop base controller")
-    path = OpenLoopPath(robot, ref.pos) if fixed_cmds is None else None
-    start_cmd = fixed_cmds[0] if fixed_cmds is not None else path.lengths[0]
-    plant = plant_cls(robot, true, timing.dt_dynamics, start_cmd, rng)
+    line = Timeline(
+        sample(traj, timing.chunk), n_sub, action_bound, reward_c, timing.delay, episode_steps(timing, traj)
+    )
+    if policy is not None and controller.kind != "open_loop":
+        raise CdprlError("the compensated (DRL) controller uses the open-loop base controller")
+    base = _BaseCommands(robot, controller, line)
+    plant = plant_cls(robot, true, timing.dt_dynamics, base.start, rng)
     can_schedule = (policy is None or isinstance(policy, ReferencePolicy)) and plant.schedulable
     if scheduled and not can_schedule:
         raise CdprlError("rollout: scheduled needs a ReferencePolicy (or none) and a plant with run_schedule")
-    scheduled = can_schedule if scheduled is None else scheduled
-
-    m, K = robot.n_cables, steps
-    # the controller's side per cycle k (rows k = 0..K): compensation performed (exe), cumulative (cum),
-    # "the action to be performed" (obs part 5) and the action decided (act)
-    exe, act, cum, nxt = np.zeros((K, 3)), np.zeros((K, 3)), np.zeros((K + 1, 3)), np.zeros((K + 1, 3))
-    pending: deque[np.ndarray] = deque([np.zeros(3)] * timing.delay)
-    st = {"cum": np.zeros(3), "exe": np.zeros(3), "k_done": -1}
-    cycle_ref = np.minimum(np.arange(K + 1) * n_sub, n_ref - 1)  # reference sample of each cycle start
-    done_ref = np.minimum((np.arange(K + 1) + timing.delay + 1) * n_sub, n_ref - 1)  # when act_k completes
-
-    def begin_cycle(k: int) -> None:  # eq. 16-17, §3.2
-        st["cum"] = st["cum"] + st["exe"]  # the previous cycle's action is now fully performed
-        if k < K:
-            st["exe"] = exe[k] = pending.popleft()
-        cum[k] = st["cum"]
-        nxt[k] = pending[0] if pending else st["exe"]
-
-    def decide(k: int, obs: np.ndarray | None) -> None:
-        a = np.zeros(3)
-        if policy is not None:
-            where = f"{traj.name}: action cycle {k} (t = {k * timing.dt_action:.3f} s)"
-            if obs is not None and not np.all(np.isfinite(obs)):
-                raise NonFiniteError(f"rollout {where}: non-finite observation, not passed to the policy")
-            j0, j1 = at((k + timing.delay) * n_sub), at((k + timing.delay + 1) * n_sub)
-            info = {
-                "acc_ref": ref.acc[j1],
-                "dx_ref": ref.pos[j1] - ref.pos[j0],
-                "homing": bool(ref.homing[j1]),
-            }
-            try:
-                raw = np.asarray(policy(obs, info), float)
-            except NonFiniteError as exc:  # from the policy itself (cdprl.policy.Policy.act): add the cycle
-                raise NonFiniteError(f"{exc}; rollout {where}") from None
-            if not np.all(np.isfinite(raw)):  # np.minimum/np.maximum would pass a NaN on to the plant
-                vals = ", ".join(f"{v:.4g}" for v in np.ravel(raw))
-                raise NonFiniteError(f"rollout {where}: the policy returned a non-finite action ({vals})")
-            a = np.minimum(np.maximum(raw, -action_bound), action_bound)
-        pending.append(a)
-        act[k] = a
-
-    def compensation(jc: int) -> np.ndarray:  # p_a - p_r at the end of chunk jc (eq. 16-17) [m]
-        return st["cum"] + (jc % n_sub + 1) / n_sub * st["exe"]
-
-    def command(jc: int) -> np.ndarray:  # encoder command at the end of chunk jc
-        if fixed_cmds is not None:
-            return fixed_cmds[jc + 1]
-        return path.commands(at(jc + 1), compensation(jc))
-
-    def observe(k: slice, enc_prev: np.ndarray, enc: np.ndarray, ten: np.ndarray) -> np.ndarray:
-        return observations(enc_prev, enc, ref.pos[done_ref[k], :3], ten, nxt[k], action_bound)
-
-    terminated, reason, last = False, "", K
-    if scheduled:  # the controller's side for the whole episode first, in the step-by-step order of draws
-        if policy is None:  # no compensation: the base controller's commands, readings' noise in one draw
-            noise = plant._tension_noise(n_chunks + 1)  # every chunk boundary reads (kept at cycle starts)
-            noise = None if noise is None else noise[::n_sub]
-            j_end = np.minimum(np.arange(1, n_chunks + 1), n_ref - 1)
-            cmds = fixed_cmds[1 : n_chunks + 1] if fixed_cmds is not None else path.lengths[j_end]
-        else:  # compensation from the reference: the cycles in order (noise and policy share the rng)
-            comp, draws = np.empty((n_chunks, 3)), []
-            for jc in range(n_chunks):
-                k, sub = divmod(jc, n_sub)
-                z = plant._tension_noise()  # drawn by every reading (kept at cycle starts)
-                if sub == 0:
-                    draws.append(z)
-                    begin_cycle(k)
-                    decide(k, None)
-                comp[jc] = compensation(jc)
-            begin_cycle(K)
-            draws.append(plant._tension_noise())
-            noise = None if draws[0] is None else np.array(draws)
-            cmds = path.commands_batch(np.minimum(np.arange(1, n_chunks + 1), n_ref - 1), comp)
-        readings, failure = plant.run_schedule(cmds, timing.chunk, n_sub, noise)
-        n = min(len(readings), K)  # the cycle starts (the final reading is not guarded)
-        hit = guard_violation(
-            robot, readings.t[:n], readings.pose[:n, :3], readings.true_tensions[:n], guards
-        )
-        if hit is not None:
-            k_bad, reason = hit
-            terminated, last = True, max(k_bad - 1, 0)
-            readings = readings.head(k_bad)
-        elif failure is not None:
-            terminated, reason, last = True, str(failure), max(len(readings) - 1, 0)
-    else:
-        states: list[PlantState] = []
-
-        def on_chunk(jc: int, s: PlantState) -> np.ndarray:  # both sides at every cycle start
-            k, sub = divmod(jc, n_sub)
-            if sub == 0:
-                check_guards(robot, s, guards)
-                begin_cycle(k)
-                prev = states[-1].encoders if states else s.encoders
-                states.append(s)
-                decide(k, observe(slice(k, k + 1), prev[None], s.encoders[None], s.tensions[None])[0])
-                st["k_done"] = k
-            return command(jc)
-
-        try:
-            states.append(plant.run(n_chunks, timing.chunk, on_chunk))
-            begin_cycle(K)
-        except (EpisodeTerminated, PlantFailure) as exc:
-            terminated, reason = True, str(exc)
-            last = max(st["k_done"], 0)  # cycles 0..last decided: truncate to the last complete transition
-        readings = Readings.stack(states, m)
+    decide = _Decisions(policy, traj.name, timing.dt_action, action_bound)
+    run = _run_scheduled if (can_schedule if scheduled is None else scheduled) else _run_stepped
+    readings, end = run(plant, line, base, decide, robot, guards, timing.chunk)
     meta = {"trajectory": traj.name, "controller": controller.kind, "true_gaps": list(true.enabled)}
-    return _episode(
-        readings, last, ref, cycle_ref, exe, act, cum, observe, reward_c, terminated, reason, meta
-    )
+    return _episode(readings, line, end, meta)
 
 
-def _episode(
-    readings: Readings,
-    last: int,
-    ref: Any,
-    cycle_ref: np.ndarray,
-    exe: np.ndarray,
-    act: np.ndarray,
-    cum: np.ndarray,
-    observe: Callable[..., np.ndarray],
-    reward_c: float,
-    terminated: bool,
-    reason: str,
-    meta: dict,
-) -> Episode:
-    """The episode's arrays from the readings at the cycle starts 0..r-1 (r <= K+1), truncated to ``last``
-    complete transitions; rows without a reading stay zero."""
-    r, K = len(readings), len(exe)
+@dataclass(frozen=True)
+class _End:
+    """How an episode ended: ``last`` complete transitions are kept."""
+
+    last: int
+    terminated: bool = False
+    reason: str = ""
+
+
+class _BaseCommands:
+    """The base controller's encoder commands [m] at the chunk ends: open loop along the reference plus
+    the compensation (eq. 16-17), or the tension form's, compensation-free and computed up front."""
+
+    def __init__(self, robot: Robot, controller: Controller, line: Timeline) -> None:
+        self.line, self.n_chunks = line, line.steps * line.n
+        self.fixed, self.path = None, None
+        ref = line.ref
+        if controller.kind != "open_loop":
+            j = line.index(np.arange(self.n_chunks + 1))
+            self.fixed = controller.commands(ref.pos[j], ref.vel[j], ref.acc[j])
+            self.start = self.fixed[0]
+        else:
+            self.path = OpenLoopPath(robot, ref.pos)
+            self.start = self.path.lengths[0]
+
+    def at(self, jc: int, comp: np.ndarray) -> np.ndarray:
+        """The command at the end of chunk jc with the compensation ``comp`` (3,) [m] then."""
+        if self.fixed is not None:
+            return self.fixed[jc + 1]
+        return self.path.commands(self.line.index(jc + 1), comp)
+
+    def uncompensated(self) -> np.ndarray:
+        """Every chunk's command without compensation (n_chunks, m)."""
+        if self.fixed is not None:
+            return self.fixed[1 : self.n_chunks + 1]
+        return self.path.lengths[self.line.index(np.arange(1, self.n_chunks + 1))]
+
+    def compensated(self, comp: np.ndarray) -> np.ndarray:
+        """Every chunk's open-loop command with the compensations ``comp`` (n_chunks, 3) [m]."""
+        return self.path.commands_batch(self.line.index(np.arange(1, self.n_chunks + 1)), comp)
+
+
+class _Decisions:
+    """The policy's action at each cycle start, checked finite and clipped to the bound [m]."""
+
+    def __init__(self, policy: Policy | None, name: str, dt_action: float, bound: float) -> None:
+        self.policy, self.name, self.dt, self.bound = policy, name, dt_action, bound
+
+    def __call__(self, line: Timeline, obs: np.ndarray | None) -> np.ndarray:
+        """act_k (3,) [m] for the current cycle k from the state ``obs`` (None: a :class:`ReferencePolicy`);
+        no policy: zero."""
+        if self.policy is None:
+            return np.zeros(3)
+        k = line.k
+        where = f"{self.name}: action cycle {k} (t = {k * self.dt:.3f} s)"
+        if obs is not None and not np.all(np.isfinite(obs)):
+            raise NonFiniteError(f"rollout {where}: non-finite observation, not passed to the policy")
+        try:
+            raw = np.asarray(self.policy(obs, line.decision_info(k)), float)
+        except NonFiniteError as exc:  # from the policy itself (cdprl.policy.Policy.act): add the cycle
+            raise NonFiniteError(f"{exc}; rollout {where}") from None
+        if not np.all(np.isfinite(raw)):  # np.minimum/np.maximum would pass a NaN on to the plant
+            vals = ", ".join(f"{v:.4g}" for v in np.ravel(raw))
+            raise NonFiniteError(f"rollout {where}: the policy returned a non-finite action ({vals})")
+        return np.minimum(np.maximum(raw, -self.bound), self.bound)
+
+
+def _run_scheduled(
+    plant: ElasticPlant,
+    line: Timeline,
+    base: _BaseCommands,
+    decide: _Decisions,
+    robot: Robot,
+    guards: Guards,
+    chunk: float,
+) -> tuple[Readings, _End]:
+    """The controller's side for the whole episode first, drawing the plant's sensor noise in the
+    step-by-step path's order (every chunk boundary reads; the cycle starts' readings are kept), then one
+    :meth:`ElasticPlant.run_schedule`; the guards on the readings afterwards."""
+    n, K = line.n, line.steps
+    if decide.policy is None:  # no compensation: the base controller's commands, the noise in one draw
+        noise = plant.tension_noise(base.n_chunks + 1)
+        noise = None if noise is None else noise[::n]
+        cmds = base.uncompensated()
+    else:  # compensation from the reference: the cycles in order (noise and policy share the rng)
+        comp, draws = np.empty((base.n_chunks, 3)), []
+        for jc in range(base.n_chunks):
+            sub = jc % n
+            z = plant.tension_noise()
+            if sub == 0:
+                draws.append(z)
+                line.begin_cycle()
+                line.decide(decide(line, None))
+            comp[jc] = line.compensation(sub)
+        line.begin_cycle()
+        draws.append(plant.tension_noise())
+        noise = None if draws[0] is None else np.array(draws)
+        cmds = base.compensated(comp)
+    readings, failure = plant.run_schedule(cmds, chunk, n, noise)
+    r = min(len(readings), K)  # the cycle starts (the final reading is not guarded)
+    hit = guard_violation(robot, readings.t[:r], readings.pose[:r, :3], readings.true_tensions[:r], guards)
+    if hit is not None:
+        return readings.head(hit[0]), _End(max(hit[0] - 1, 0), True, hit[1])
+    if failure is not None:
+        return readings, _End(max(len(readings) - 1, 0), True, str(failure))
+    return readings, _End(K)
+
+
+def _run_stepped(
+    plant: ElasticPlant,
+    line: Timeline,
+    base: _BaseCommands,
+    decide: _Decisions,
+    robot: Robot,
+    guards: Guards,
+    chunk: float,
+) -> tuple[Readings, _End]:
+    """One :meth:`ElasticPlant.run`: at every cycle start the guards, the state, the policy's action."""
+    states: list[PlantState] = []
+
+    def on_chunk(jc: int, s: PlantState) -> np.ndarray:
+        sub = jc % line.n
+        if sub == 0:
+            check_guards(robot, s, guards)
+            line.begin_cycle()
+            prev = states[-1].encoders if states else s.encoders
+            states.append(s)
+            line.decide(decide(line, line.observe(prev, s.encoders, s.tensions)))
+        return base.at(jc, line.compensation(sub))
+
+    try:
+        states.append(plant.run(base.n_chunks, chunk, on_chunk))
+        line.begin_cycle()
+    except (EpisodeTerminated, PlantFailure) as exc:  # keep the cycles decided: complete transitions
+        return Readings.stack(states, robot.n_cables), _End(max(line.k, 0), True, str(exc))
+    return Readings.stack(states, robot.n_cables), _End(line.steps)
+
+
+def _episode(readings: Readings, line: Timeline, end: _End, meta: dict) -> Episode:
+    """The episode's arrays from the readings at the cycle starts 0..r-1 (r <= K+1), truncated to
+    ``end.last`` complete transitions; rows without a reading stay zero."""
+    r, K = len(readings), line.steps
     m = readings.encoders.shape[1]
     t, p, enc, ten = np.zeros(K + 1), np.zeros((K + 1, 3)), np.zeros((K + 1, m)), np.zeros((K + 1, m))
     pref, obs, rew = np.zeros((K + 1, 3)), np.zeros((K + 1, OBS_DIM)), np.zeros(K)
     homing = np.zeros(K + 1, bool)
     t[:r], p[:r], enc[:r], ten[:r] = readings.t, readings.pose[:, :3], readings.encoders, readings.tensions
-    pref[:r], homing[:r] = ref.pos[cycle_ref[:r], :3], ref.homing[cycle_ref[:r]]
+    rows = np.arange(r)
+    pref[:r], homing[:r] = line.p_ref(rows), line.ref.homing[line.index(rows * line.n)]
     if r:
-        obs[:r] = observe(slice(0, r), np.vstack([enc[:1], enc[: r - 1]]), enc[:r], ten[:r])
-        # eq. (10) in mm for the transitions k-1 -> k: -|p_k - p_ref,k| - c |1e3 exe_{k-1}|^2
-        err_mm = 1e3 * np.sqrt(np.sum((p[1:r] - pref[1:r]) ** 2, axis=1))
-        rew[: r - 1] = -err_mm - reward_c * np.sum((1e3 * exe[: r - 1]) ** 2, axis=1)
-    n = last
+        enc_prev = np.vstack([enc[:1], enc[: r - 1]])
+        obs[:r] = line.state(rows, enc_prev, enc[:r], ten[:r], line.to_perform_m[:r])
+        rew[: r - 1] = line.rewards(p[:r])
+    cum = np.where(np.arange(K + 1)[:, None] < r, line.cum_m, 0.0)
+    n = end.last
     return Episode(
         t=t[: n + 1],
         observations=obs[: n + 1],
-        actions_m=act[:n],
-        executed_m=exe[:n],
+        actions_m=line.decided_m[:n],
+        executed_m=line.executed_m[:n],
         rewards=rew[:n],
         p=p[: n + 1],
         p_ref=pref[: n + 1],
-        p_cmd=(pref + np.where(np.arange(K + 1)[:, None] < r, cum, 0.0))[: n + 1],
-        act_cum=np.where(np.arange(K + 1)[:, None] < r, cum, 0.0)[: n + 1],
+        p_cmd=(pref + cum)[: n + 1],
+        act_cum=cum[: n + 1],
         encoders=enc[: n + 1],
         tensions=ten[: n + 1],
         homing=homing[: n + 1],
-        terminated=terminated,
-        reason=reason,
+        terminated=end.terminated,
+        reason=end.reason,
         meta=meta,
     )

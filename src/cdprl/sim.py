@@ -1,8 +1,8 @@
 """Gymnasium environment of the compensated controller (paper §2.4, §3.1-3.2) on the Exudyn plant.
 
-One :meth:`CdprEnv.step` is one action cycle of :func:`cdprl.rollout.rollout`'s timeline:
+One :meth:`CdprEnv.step` is one action cycle of the rollout's timeline (:class:`cdprl.mdp.Timeline`):
 
-* observation s_k (30, float32, DESIGN §3): [encoders at t_{k-1} (8, m), encoders at t_k (8, m), p_ref when
+* observation s_k (30, float32): [encoders at t_{k-1} (8, m), encoders at t_k (8, m), p_ref when
   the action decided now completes (3, m), measured tensions at t_k (8, N), the action performed in this
   cycle (3, in units of the bound)];
 * the action a in [-1, 1]^3 is the compensation act = a x ``mdp.action_bound_m`` (0.3 mm per axis); with the
@@ -19,7 +19,6 @@ path :meth:`ElasticPlant.run`; both integrate the same model, so positions agree
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Callable
 from typing import Any, ClassVar
 
@@ -29,17 +28,16 @@ import numpy as np
 from cdprl.collect import plant_class, plant_truth, sim_timing
 from cdprl.control import OpenLoopPath
 from cdprl.errors import CdprlError, NonFiniteError
+from cdprl.mdp import OBS_DIM, Timeline
 from cdprl.plant import ElasticPlant, PlantFailure, PlantState
 from cdprl.robot import load_robot
 from cdprl.rollout import (
-    OBS_DIM,
     EpisodeTerminated,
     Guards,
     Timing,
     check_guards,
     chunks_per_action,
     episode_steps,
-    reward_mm,
 )
 from cdprl.trajectory import sample, trajectory_sets
 
@@ -88,28 +86,20 @@ class CdprEnv(gym.Env):
         self.action_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
         self.plant: ElasticPlant | None = None
 
-    # ------------------------------------------------------------------ timeline helpers
-    def _at(self, j: int) -> int:
-        """Reference index of chunk boundary j (held at the end pose after the trajectory ends)."""
-        return min(j, self.ref.t.shape[0] - 1)
-
     def _observe(self, s: PlantState) -> np.ndarray:
-        k, d = self.k, self.timing.delay
         enc_prev = s.encoders if self.enc_prev is None else self.enc_prev
-        j_done = self._at((k + d + 1) * self.n_sub)
-        nxt = self.pending[0] if self.pending else self.exe
-        obs = np.concatenate([enc_prev, s.encoders, self.ref.pos[j_done, :3], s.tensions, nxt / self.bound])
-        return obs.astype(np.float32)
+        return self.line.observe(enc_prev, s.encoders, s.tensions).astype(np.float32)
 
     def _info(self, s: PlantState) -> dict[str, Any]:
+        line = self.line
         return {
             "t": s.t,
             "p": s.pose[:3].copy(),
-            "p_ref": self.ref.pos[self._at(self.k * self.n_sub), :3].copy(),
+            "p_ref": line.p_ref(line.k).copy(),
             "tensions": s.tensions.copy(),
             "true_tensions": s.true_tensions.copy(),
-            "act_cum": self.cum.copy(),
-            "executed": self.exe.copy(),
+            "act_cum": line.cum.copy(),
+            "executed": line.exe.copy(),
             "trajectory": self.traj.name,
         }
 
@@ -125,20 +115,18 @@ class CdprEnv(gym.Env):
         if name not in self.sets:
             raise CdprlError(f"CdprEnv.reset: unknown trajectory '{name}'; known: {sorted(self.sets)}")
         self.traj = self.sets[name]
-        self.ref = sample(self.traj, self.timing.chunk)
-        self.path = OpenLoopPath(self.robot, self.ref.pos)
-        self.steps = episode_steps(self.timing, self.traj)
+        ref = sample(self.traj, self.timing.chunk)
+        self.path = OpenLoopPath(self.robot, ref.pos)
+        steps = episode_steps(self.timing, self.traj)
+        self.line = Timeline(ref, self.n_sub, self.bound, self.c, self.timing.delay, steps)
         plant_rng = np.random.default_rng(int(self.np_random.integers(2**63)))  # sensor noise stream
         start = self.path.lengths[0]
         self.plant = self.plant_cls(self.robot, self.truth, self.timing.dt_dynamics, start, plant_rng)
-        self.k = 0
-        self.cum, self.exe = np.zeros(3), np.zeros(3)
-        self.pending: deque[np.ndarray] = deque([np.zeros(3)] * self.timing.delay)
         self.enc_prev: np.ndarray | None = None
         self.done = False
         s = self.plant.state()
         check_guards(self.robot, s, self.guards)  # a valid start never trips (rollout checks it too)
-        self.exe = self.pending.popleft()
+        self.line.begin_cycle()
         self.state_ = s
         return self._observe(s), self._info(s)
 
@@ -152,33 +140,28 @@ class CdprEnv(gym.Env):
         if not np.all(np.isfinite(raw)):  # np.clip would pass a NaN on to the plant
             vals = ", ".join(f"{v:.4g}" for v in raw)
             raise NonFiniteError(
-                f"CdprEnv.step: non-finite action ({vals}) at action cycle {self.k} of {self.traj.name}"
+                f"CdprEnv.step: non-finite action ({vals}) at action cycle {self.line.k} of {self.traj.name}"
             )
-        a = np.clip(raw, -1.0, 1.0)
-        self.pending.append(a * self.bound)
+        line = self.line
+        k = line.k
+        line.decide(np.clip(raw, -1.0, 1.0) * self.bound)
         self.enc_prev = self.state_.encoders
-        k, n = self.k, self.n_sub
         s, reason = self.state_, ""
         try:
-            for sub in range(n):
-                j1 = k * n + sub + 1
-                cmd = self.path.commands(self._at(j1), self.cum + (sub + 1) / n * self.exe)
+            for sub in range(line.n):
+                cmd = self.path.commands(line.index(k * line.n + sub + 1), line.compensation(sub))
                 s = self.plant.advance(cmd, self.timing.chunk)
             check_guards(self.robot, s, self.guards)
         except (EpisodeTerminated, PlantFailure) as exc:
             reason = str(exc)
-        executed = self.exe
-        self.k = k + 1
-        self.cum = self.cum + executed  # the cycle's action is now fully performed
-        self.exe = self.pending.popleft()
+        line.begin_cycle()  # the cycle's action is now fully performed
         self.state_ = s
-        p_ref = self.ref.pos[self._at(self.k * n), :3]
-        reward = reward_mm(s.pose[:3], p_ref, executed, self.c)
+        reward = line.reward(k, s.pose[:3])
         terminated = bool(reason)
-        truncated = not terminated and self.k >= self.steps
+        truncated = not terminated and line.k >= line.steps
         self.done = terminated or truncated
         info = self._info(s)
-        info["executed"] = executed.copy()  # performed during the cycle just finished
+        info["executed"] = line.executed_m[k].copy()  # performed during the cycle just finished
         if reason:
             info["reason"] = reason
         obs = self._observe(s)

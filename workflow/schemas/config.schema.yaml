@@ -105,7 +105,7 @@ properties:
     properties:
       action_bound_m: {type: number, exclusiveMinimum: 0, default: 3.0e-4}
       reward_action_weight: {type: number, minimum: 0, default: 10.0}
-      action_delay_cycles: {type: integer, minimum: 0, default: 1}
+      action_delay_cycles: {type: integer, minimum: 1, default: 1}
 
   plant:
     type: object

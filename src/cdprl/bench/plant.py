@@ -107,9 +107,9 @@ def _speeds(cfg: dict, robot: Any, truth: Any, traj: Any, timing: Timing, sfx: s
     def bare(ramp: float) -> tuple[float, float]:
         start = ol.commands(traj.start_pose)[0]
         p = ElasticPlant(robot, truth, timing.dt_dynamics, start, np.random.default_rng(0))
-        p._chunk_start(start + ramp, sim_s)
+        p.start_chunk(start + ramp, sim_s)
         t0, c0 = time.perf_counter(), time.process_time()
-        p._solve(sim_s, n_bare)
+        p.solve_steps(sim_s, n_bare)
         return time.perf_counter() - t0, time.process_time() - c0
 
     out = {}

@@ -38,15 +38,9 @@ from cdprl.hardware.interfaces import Clock, PlcLink, PlcSample, SystemClock
 from cdprl.hardware.safety import SafetyGuard
 
 Policy = Callable[[np.ndarray], np.ndarray]
+# (sample now, the previous cycle's sample or None, the increment written last [m]) -> state (30,):
+# cdprl.mdp.PlcObservation, the simulation's state (paper §2.4) from PLC samples
 ObservationFn = Callable[[PlcSample, "PlcSample | None", np.ndarray], np.ndarray]
-
-
-def default_observation(sample: PlcSample, prev: PlcSample | None, last_action_m: np.ndarray) -> np.ndarray:
-    """MDP state (30,) of paper §3.4 in SI: previous encoders (8), current encoders (8), desired position
-    (3; here the PLC's current reference position), tensions (8), action to be performed (3)."""
-    prev_enc = sample.enc_len_m if prev is None else prev.enc_len_m
-    desired = sample.ref_pos_m if sample.ref_pos_m is not None else np.zeros(3)
-    return np.concatenate([prev_enc, sample.enc_len_m, desired, sample.tension_n, last_action_m])
 
 
 @dataclass
@@ -126,7 +120,8 @@ class _Worker:
 
 
 class LiveLoop:
-    """N action cycles against a :class:`PlcLink` (see the module docstring)."""
+    """N action cycles against a :class:`PlcLink` (see the module docstring); ``observation`` builds the
+    policy's state (:class:`cdprl.mdp.PlcObservation` over the trajectory the PLC runs)."""
 
     def __init__(
         self,
@@ -138,7 +133,7 @@ class LiveLoop:
         period_s: float = 0.040,
         deadline_s: float = 0.030,
         plc_dt_s: float = 0.002,
-        observation: ObservationFn = default_observation,
+        observation: ObservationFn,
         policy_time_s: float | None = None,
         plc_cycle0: int | None = None,
     ) -> None:

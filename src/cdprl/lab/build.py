@@ -29,7 +29,8 @@ import numpy as np
 from cdprl.errors import CdprlError
 from cdprl.io import write_text_atomic
 from cdprl.lab.recordings import LOOP_FILE, MOCAP_FILE, PLC_FILE, LoopLog, episode_dirs, read_loop_log
-from cdprl.rollout import Episode, reward_mm
+from cdprl.mdp import reward_mm
+from cdprl.rollout import Episode
 
 __all__ = ["REPORT_COLUMNS", "build_dataset", "episode_from_logs", "match_config", "read_matched", "vicon_at"]
 
@@ -105,7 +106,7 @@ def episode_from_logs(plc, mocap, loop: LoopLog, match, dt_plc: float, bound: fl
     t, p, p_ref, comp, obs, act = t[sl], p[sl], p_ref[sl], comp[sl], obs[sl], act[k0:n]
     n -= k0
     exe = obs[:n, 27:30] * bound
-    rewards = np.array([reward_mm(p[k + 1], p_ref[k + 1], exe[k], c) for k in range(n)])
+    rewards = reward_mm(p[1:], p_ref[1:], exe, c)
     m = (obs.shape[1] - 6) // 3  # 30 = 3 m + 6
     return Episode(
         t=t,

@@ -29,7 +29,8 @@ from cdprl.lab.recordings import (
     write_loop_log,
     write_plc_scope,
 )
-from cdprl.lab.session import LabObservation, LabTiming, Recording, run_episode, with_rest
+from cdprl.lab.session import LabTiming, Recording, run_episode, with_rest
+from cdprl.mdp import PlcObservation
 
 __all__ = ["LabContext", "record_shard", "write_recording"]
 
@@ -83,7 +84,7 @@ class LabContext:
         link,
         name: str,
         controller: str,
-        policy_factory: Callable[[LabObservation], Callable[[np.ndarray], np.ndarray]],
+        policy_factory: Callable[[PlcObservation], Callable[[np.ndarray], np.ndarray]],
         seq: np.random.SeedSequence,
     ) -> Recording:
         """One episode of trajectory ``name`` (with its rest phases) under ``controller`` + policy."""
@@ -170,7 +171,7 @@ def record_shard(
         walk_frac=float(c["m_walk_frac"]),
     )
 
-    def factory(o: LabObservation):
+    def factory(o: PlcObservation):
         return lambda obs: beh(None, o.dx_ref, o.homing)
 
     root = Path(root)

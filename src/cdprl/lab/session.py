@@ -15,9 +15,8 @@ Timing (``timing_adjustment``, the paper's §3.2-3.3; off = the ablation ``no_ti
 * off: the host loop starts at an arbitrary PLC cycle (t_o drawn per episode) and the PLC executes a
   command as soon as it arrives (about t_c = 26-34 ms after its observation, in mid cycle).
 
-State (30, paper §3.4; as the simulation's :mod:`cdprl.rollout`): encoders at the previous observation
-(8, m), encoders now (8, m), the reference position when the action decided now completes (3, m),
-tensions (8, N), the action to be performed (3, in units of the action bound).
+State (30, paper §3.4): the simulation's, :class:`cdprl.mdp.PlcObservation` on the PLC samples
+(the host's state builder, which the behaviour policy also reads).
 """
 
 from __future__ import annotations
@@ -29,11 +28,12 @@ from typing import Any
 import numpy as np
 
 from cdprl.errors import CdprlError
-from cdprl.hardware.interfaces import PlcLog, PlcSample
+from cdprl.hardware.interfaces import PlcLog
 from cdprl.hardware.live import CycleRecord, LiveLoop
-from cdprl.trajectory import DwellSegment, Sampled, Trajectory, sample
+from cdprl.mdp import PlcObservation
+from cdprl.trajectory import DwellSegment, Trajectory, sample
 
-__all__ = ["LabObservation", "LabTiming", "Recording", "run_episode", "with_rest"]
+__all__ = ["LabTiming", "Recording", "run_episode", "with_rest"]
 
 
 @dataclass(frozen=True)
@@ -84,38 +84,6 @@ def with_rest(traj: Trajectory, rest_s: float) -> Trajectory:
     return Trajectory(traj.name, traj.kind, traj.set, (a, *traj.segments, b), dict(traj.meta))
 
 
-class LabObservation:
-    """The host's state builder (an :data:`~cdprl.hardware.live.ObservationFn`), plus what the behaviour
-    policy needs about the action being decided (``dx_ref`` over its execution cycle, ``homing``).
-
-    PLC cycle c runs from (c - 1) dt_plc to c dt_plc (reference sample c at its end); action cycle g
-    spans [40 g, 40 g + 40) ms = PLC cycles 20 g + 1 ... 20 g + 20. The observation of action cycle g is
-    the state at its start (after cycle 20 g), which TwinCAT sends from its first cycle (t_o = 1 in eq.
-    11's convention, 2 (t_o - 1) ms after the boundary); an observation after cycle c belongs to action
-    cycle c // 20 and has t_o = c mod 20 + 1. The action decided from it runs in cycle g + 1 and
-    completes at the end of PLC cycle 20 (g + 2).
-    """
-
-    def __init__(self, ref: Sampled, per_action: int, action_bound_m: float) -> None:
-        self.ref, self.n, self.bound = ref, per_action, float(action_bound_m)
-        self.dx_ref, self.homing = np.zeros(3), False
-        self.homing_log: list[bool] = []
-
-    def _at(self, c: int) -> int:
-        return min(c, self.ref.t.shape[0] - 1)
-
-    def __call__(self, s: PlcSample, prev: PlcSample | None, last_action_m: np.ndarray) -> np.ndarray:
-        g = s.cycle // self.n
-        j0, j1 = self._at((g + 1) * self.n), self._at((g + 2) * self.n)
-        self.dx_ref = self.ref.pos[j1, :3] - self.ref.pos[j0, :3]
-        self.homing = bool(self.ref.homing[j1])
-        self.homing_log.append(self.homing)
-        enc_prev = s.enc_len_m if prev is None else prev.enc_len_m
-        return np.concatenate(
-            [enc_prev, s.enc_len_m, self.ref.pos[j1, :3], s.tension_n, np.asarray(last_action_m) / self.bound]
-        )
-
-
 @dataclass
 class Recording:
     """What one episode leaves behind: the PLC's Scope log, the Vicon log and the policy-loop log."""
@@ -134,7 +102,7 @@ def run_episode(
     link,
     stepper,
     traj: Trajectory,
-    policy_factory: Callable[[LabObservation], Callable[[np.ndarray], np.ndarray]],
+    policy_factory: Callable[[PlcObservation], Callable[[np.ndarray], np.ndarray]],
     timing: LabTiming,
     mocap,
     rng: np.random.Generator,
@@ -155,7 +123,7 @@ def run_episode(
     plc.load(stepper, observers=(mocap.observe,))
     clock = LockstepClock(plc)
     latent = LatentLink(link, clock, rng, timing.read_ms, timing.write_ms)
-    obs = LabObservation(sample(traj, timing.dt_plc), n, action_bound_m)
+    obs = PlcObservation(sample(traj, timing.dt_plc), n, action_bound_m)
     phase = 0 if timing.adjustment else int(rng.integers(0, n))  # PLC cycles after the boundary
     clock.sleep((n + phase) * timing.dt_plc - clock.now())  # first read after cycle 20 + phase
     guard = guard or SafetyGuard(SafetyLimits(max_step_m=action_bound_m))
