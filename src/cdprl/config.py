@@ -61,6 +61,15 @@ def schema_path() -> Path:
     raise ConfigError(f"{rel}: schema file not found (set CDPRL_SCHEMA)")
 
 
+def default_config_path() -> Path:
+    """The package's default config: ``config/config.yaml`` of the checkout this package is installed from
+    (an editable install or ``PYTHONPATH=src``, as for the schema and the robot files)."""
+    path = Path(__file__).resolve().parents[2] / "config" / "config.yaml"
+    if not path.is_file():
+        raise ConfigError(f"{path}: default config not found (needs the checkout's config/; pass a config)")
+    return path
+
+
 def load_schema() -> dict[str, Any]:
     """The parsed schema (cached per file and modification time; treat it as read-only)."""
     path = schema_path()

@@ -15,10 +15,15 @@ One :meth:`CdprEnv.step` is one action cycle of the rollout's timeline (:class:`
 
 The plant is advanced chunk by chunk with :meth:`ElasticPlant.advance` (the rollout uses the one-call fast
 path :meth:`ElasticPlant.run`; both integrate the same model, so positions agree to solver tolerance).
+
+Importing this module registers the env as ``cdprl/IPAnema2-v0`` (the package's default config, linear
+training trajectories): ``import cdprl.sim; gymnasium.make("cdprl/IPAnema2-v0")``, or without the import
+``gymnasium.make("cdprl.sim:cdprl/IPAnema2-v0")``.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from typing import Any, ClassVar
 
@@ -26,6 +31,7 @@ import gymnasium as gym
 import numpy as np
 
 from cdprl.collect import plant_class, plant_truth, sim_timing
+from cdprl.config import default_config_path, load_config
 from cdprl.control import OpenLoopPath
 from cdprl.errors import CdprlError, NonFiniteError
 from cdprl.mdp import OBS_DIM, Timeline
@@ -41,17 +47,23 @@ from cdprl.rollout import (
 )
 from cdprl.trajectory import sample, trajectory_sets
 
-__all__ = ["CdprEnv"]
+__all__ = ["ENV_ID", "CdprEnv"]
+
+ENV_ID = "cdprl/IPAnema2-v0"
+SIM_KINDS = ("linear", "circular")  # kinds with a simulation timing (collect.KIND)
 
 
 class CdprEnv(gym.Env):
     """The robot, its open-loop base controller and a compensation policy's action, as a gymnasium env.
 
     Args:
-        cfg: a loaded config (:func:`cdprl.config.load_config`).
+        cfg: a loaded config (:func:`cdprl.config.load_config`) or a config file; None: the package's
+            default (:func:`cdprl.config.default_config_path`).
         kind: trajectory kind whose set is sampled at reset (``linear`` | ``circular``); also selects the
-            timing (``collect.KIND``) unless ``timing`` is given.
-        trajectory_set: ``train`` | ``val``: the set a reset without ``options["trajectory"]`` draws from.
+            timing (``collect.KIND``); another kind of the config (``test``, ``experiment``) needs
+            ``timing``.
+        trajectory_set: the set a reset without ``options["trajectory"]`` draws from (``train`` | ``val``
+            for the simulated kinds).
         timing: override of the episode timing (e.g. for the test line or short tests).
         guards: episode guards (default :class:`cdprl.rollout.Guards`).
         plant_cls: plant factory; default from ``cfg["plant"]["mode"]`` (:func:`cdprl.collect.plant_class`).
@@ -61,7 +73,7 @@ class CdprEnv(gym.Env):
 
     def __init__(
         self,
-        cfg: dict[str, Any],
+        cfg: dict[str, Any] | str | os.PathLike | None = None,
         kind: str = "linear",
         trajectory_set: str = "train",
         timing: Timing | None = None,
@@ -69,13 +81,27 @@ class CdprEnv(gym.Env):
         plant_cls: Callable[..., ElasticPlant] | None = None,
     ) -> None:
         super().__init__()
+        if not isinstance(cfg, dict):
+            cfg = load_config(default_config_path() if cfg is None else cfg)
         self.cfg = cfg
         self.robot = load_robot(cfg["robot"])
         self.truth = plant_truth(cfg, self.robot)
         self.sets = trajectory_sets(cfg, self.robot)
+        kinds = {t.kind: set() for t in self.sets.values()}
+        for t in self.sets.values():
+            kinds[t.kind].add(t.set)
+        if kind not in kinds:
+            raise CdprlError(f"CdprEnv: unknown trajectory kind '{kind}'; the config has {sorted(kinds)}")
+        if trajectory_set not in kinds[kind]:
+            raise CdprlError(
+                f"CdprEnv: no '{trajectory_set}' set of kind '{kind}'; its sets: {sorted(kinds[kind])}"
+            )
+        if timing is None and kind not in SIM_KINDS:
+            raise CdprlError(
+                f"CdprEnv: kind '{kind}' has no simulation timing (collect.{kind} is not one of "
+                f"{', '.join(SIM_KINDS)}); pass timing="
+            )
         self.names = sorted(n for n, t in self.sets.items() if t.kind == kind and t.set == trajectory_set)
-        if not self.names:
-            raise CdprlError(f"CdprEnv: no '{trajectory_set}' trajectories of kind '{kind}' in the config")
         self.timing = timing if timing is not None else sim_timing(cfg, kind)
         self.n_sub = chunks_per_action(self.timing)
         self.guards = guards if guards is not None else Guards()
@@ -168,3 +194,7 @@ class CdprEnv(gym.Env):
         if not np.all(np.isfinite(obs)):
             obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
         return obs, float(reward), terminated, truncated, info
+
+
+if ENV_ID not in gym.registry:  # a re-import must not register it twice
+    gym.register(id=ENV_ID, entry_point="cdprl.sim:CdprEnv")
