@@ -1,4 +1,4 @@
-"""IQL known answers and invariants (notes/iql.md §7, copied here as numbers; the notes are not read)."""
+"""IQL known answers and invariants (closed forms and published sample values, as numbers)."""
 
 from __future__ import annotations
 
@@ -78,7 +78,7 @@ def test_expectile_of_normal_samples_matches_bisection():
     m = _minimise_expectile(torch.from_numpy(x).float(), 0.85)
     ref = _bisect_expectile(x, 0.85)
     assert m == pytest.approx(ref, abs=1e-4)
-    assert ref == pytest.approx(0.6756, abs=0.02)  # notes/iql.md §7.1 (their sample); N(0,1) value ~0.675
+    assert ref == pytest.approx(0.6756, abs=0.02)  # a published sample's value; N(0,1) value ~0.675
 
 
 def test_expectile_sign_conventions_agree():
@@ -337,14 +337,13 @@ def test_actor_exclude_obs_hides_columns_from_the_policy_only():
 # ------------------------------------------------------------------------------ hand-written passes
 
 
-@pytest.mark.parametrize("bf16", [False, True])
-def test_hand_written_gradients_match_autograd(monkeypatch, bf16):
+def test_hand_written_gradients_match_autograd(monkeypatch):
     """The update's hand-written backward passes give autograd's gradients of the three losses."""
     import cdprl.iql as iql_mod
 
     got: dict[int, list[torch.Tensor]] = {}
     monkeypatch.setattr(iql_mod, "adam_step", lambda opt, grads: got.__setitem__(id(opt), grads))
-    iql = IQL(30, 3, IQLConfig(hidden=(32, 32), bf16=bf16))
+    iql = IQL(30, 3, IQLConfig(hidden=(32, 32)))
     b = _random_batch(n=64)
     g = torch.Generator().manual_seed(5)
     q_bar, y, adv = (torch.randn(64, generator=g) for _ in range(3))
@@ -362,8 +361,7 @@ def test_hand_written_gradients_match_autograd(monkeypatch, bf16):
         ref = torch.autograd.grad(loss, list(module.parameters()))
         assert len(got[id(opt)]) == len(ref)
         for a, e in zip(got[id(opt)], ref, strict=True):
-            # bf16: autograd's backward GEMMs are fp32, ours bf16 math (8-bit mantissa inputs)
-            tol = (2e-2 if bf16 else 1e-6) * float(e.abs().max())
+            tol = 1e-6 * float(e.abs().max())
             torch.testing.assert_close(a, e, rtol=1e-5, atol=tol)
 
 

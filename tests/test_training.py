@@ -177,13 +177,21 @@ def test_cli(data_path, tmp_path, capsys):
 
 
 def test_parse_overrides_types():
-    got = parse_overrides(["hidden=64,64", "bf16=true", "reward_transform=none", "beta=0.2", "seed=3"])
-    assert got == {"hidden": (64, 64), "bf16": True, "reward_transform": None, "beta": 0.2, "seed": 3}
+    got = parse_overrides(
+        ["hidden=64,64", "normalize_observations=false", "reward_transform=none", "beta=0.2", "seed=3"]
+    )
+    assert got == {
+        "hidden": (64, 64),
+        "normalize_observations": False,
+        "reward_transform": None,
+        "beta": 0.2,
+        "seed": 3,
+    }
     assert parse_overrides(["reward_transform=0.04,2.8"]) == {"reward_transform": (0.04, 2.8)}
     with pytest.raises(CdprlError, match="expected 2"):
         parse_overrides(["reward_transform=1"])
     with pytest.raises(CdprlError, match="true/false"):
-        parse_overrides(["bf16=maybe"])
+        parse_overrides(["normalize_observations=maybe"])
 
 
 def test_constant_features_are_centred_not_amplified(tmp_path):

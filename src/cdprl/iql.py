@@ -3,11 +3,11 @@
 Losses (IQL paper eq. 5, 6, 7; u = Q̄(s, a) − V(s), Q̄ = min of the two target critics):
 
     L_V(ψ) = E[ L2_τ(Q̄(s, a) − V_ψ(s)) ],        L2_τ(u) = |τ − 1(u < 0)| · u²         (expectile_loss)
-    L_Q(θ) = Σ_i E[ (r + γ (1 − d) V_ψ(s') − Q_θi(s, a))² ]   (time-outs bootstrap: d = terminal only)
-    L_π(φ) = −E[ w(A) · log π_φ(a | s) ],  A = Q̄ − V,  w = min(exp(β·A), 100)  (advantage_weights)
+    L_Q(θ) = Σ_i E[ (r + γ (1 − d) V_ψ(s') − Q_θi(s, a))² ]   (q_loss; time-outs bootstrap: d = terminal only)
+    L_π(φ) = −E[ w(A) · log π_φ(a | s) ],  A = Q̄ − V,  w = min(exp(β·A), 100)  (awr_loss, advantage_weights)
 
 ``beta_convention``: "inverse_temperature" weights exp(β·A) (IQL paper / JAX code, default);
-"temperature" weights exp(A / β) (rlkit, most likely the CDPR paper's code; notes/iql.md §1).
+"temperature" weights exp(A / β) (rlkit, most likely the CDPR paper's code).
 ``update_order``: "jax" — V step, then actor with the new V, then Q with the new V, then Polyak
 (ikostrikov/implicit_q_learning ``_update_jit``); "rlkit" — every loss from the pre-update parameters.
 The paper's table (Chen et al., Table 1 and §4.1) is in :data:`PRESETS`.
@@ -16,10 +16,13 @@ Rewards in a batch are the training rewards (see :func:`resolve_reward_transform
 are already normalised with ``(obs − obs_mean) / obs_std`` (the training loop normalises the dataset once).
 No method here reads or writes files and :meth:`IQL.update` never synchronises with the host.
 
-Speed (issue #5): :meth:`IQL.update` builds no autograd graph. The forward passes keep each layer's input,
-the backward passes and the three loss gradients are written out (tests/test_iql.py checks them against
-autograd), and Adam runs as ``torch._fused_adam_`` on the optimizers' own state (:func:`adam_step`). The
-modules' ``forward`` are the same passes and stay differentiable (evaluation, tests, policy export).
+The statement of the algorithm is :mod:`cdprl.iql_reference` (autograd, ``torch.optim.Adam``);
+:meth:`IQL.update` is its fast path: it builds no autograd graph. The loss values and their weights are the
+shared functions below and only the gradients are written out: the forward passes keep each layer's input,
+the backward passes and the three loss gradients are hand-written (tests/test_iql.py checks them against
+autograd, tests/test_iql_reference.py a whole step against the reference), and Adam runs as
+``torch._fused_adam_`` on the optimizers' own state (:func:`adam_step`). The modules' ``forward`` are the
+same passes and stay differentiable (evaluation, the reference, policy export).
 """
 
 from __future__ import annotations
@@ -82,9 +85,6 @@ class IQLConfig:
     # training part is derived from the dataset's recorded data-stage transform, so it is never applied twice.
     reward_transform: tuple[float, float] | None = None
     # runtime
-    # bf16: the hidden (256 x 256) layers' GEMMs in oneDNN's bf16 math mode (fp32 in/out, AMX); everything
-    # else fp32. Off: it fails the known-answer gate of `cdprl bench iql` (see cdprl.bench.iql).
-    bf16: bool = False
     seed: int = 0
     threads: int = 1  # torch.set_num_threads during training
     eval_batch_size: int = 2048  # fixed batch of dataset (s, a) for the logged mean Q1, Q2, V (Fig. 9)
@@ -191,10 +191,33 @@ def input_columns(obs_dim: int, exclude: tuple[int, ...], key: str = "actor_excl
     return cols
 
 
-def expectile_loss(u: Tensor, tau: float) -> Tensor:
-    """Mean asymmetric squared loss L2_τ(u) = |τ − 1(u < 0)| u² (IQL eq. 5); minimiser = τ-expectile."""
-    weight = torch.where(u < 0, 1.0 - tau, tau)
-    return (weight * u.square()).mean()
+def expectile_weights(u: Tensor, tau: float) -> Tensor:
+    """The expectile loss's weights |τ − 1(u < 0)|, elementwise."""
+    return torch.where(u < 0, 1.0 - tau, tau)
+
+
+def expectile_loss(u: Tensor, tau: float, weights: Tensor | None = None) -> Tensor:
+    """Mean asymmetric squared loss L2_τ(u) = |τ − 1(u < 0)| u² (IQL eq. 5); minimiser = τ-expectile.
+    ``weights``: :func:`expectile_weights` of ``u`` if already computed."""
+    w = expectile_weights(u, tau) if weights is None else weights
+    return (w * u.square()).mean()
+
+
+def q_loss(q: Tensor, y: Tensor) -> Tensor:
+    """TD loss Σ_i mean_B (Q_i − y)² of the critics' values q (E, B) against the targets y (B,)."""
+    return (q - y).square().mean(dim=1).sum()
+
+
+def gaussian_log_prob(act: Tensor, mean: Tensor, log_std: Tensor) -> tuple[Tensor, Tensor]:
+    """log N(act; mean, diag(exp(log_std)²)) summed over action dimensions (B,), and the standardised
+    action z = (act − mean) / σ (B, a)."""
+    z = (act - mean) * torch.exp(-log_std)
+    return (-0.5 * z.square() - log_std - 0.5 * math.log(2 * math.pi)).sum(-1), z
+
+
+def awr_loss(log_prob: Tensor, weights: Tensor) -> Tensor:
+    """Advantage-weighted regression loss −mean(w log π(a|s)) (IQL eq. 7; weights held fixed)."""
+    return -(weights * log_prob).mean()
 
 
 def advantage_weights(adv: Tensor, beta: float, convention: str, clip: float) -> Tensor:
@@ -221,50 +244,33 @@ def _init_uniform_(t: Tensor, fan_in: int, gen: torch.Generator) -> None:
 # training code as layers (W (E, in, out), b (E, 1, out)): detached views that share the parameters' storage
 # (nn.Linear keeps its (out, in) weight for the checkpoints and the policy export). The passes are written out
 # by hand (no autograd graph): one baddbmm per layer forward, two bmm per layer backward, gradients straight
-# into Adam. Everything is float32. With ``bf16`` the hidden (not the first, not the last) layers' GEMMs let
-# oneDNN round their fp32 inputs to bfloat16 and run on AMX, accumulating and writing fp32
-# (torch.backends.mkldnn.matmul.fp32_precision = "bf16" around those calls only); the first layer, the output
-# layer, the activations, losses, targets, advantage weights, gradients and Adam stay fp32.
+# into Adam. Everything is float32.
 
 Layers = list[tuple[Tensor, Tensor]]
-_MATMUL = torch.backends.mkldnn.matmul
 
 
-def _gemm(fn, a: Tensor, b: Tensor, c: Tensor | None, bf16: bool) -> Tensor:
-    """fn(c, a, b) (baddbmm) or fn(a, b) (bmm); with bf16 in oneDNN's bf16 math mode (fp32 in and out)."""
-    if not bf16:
-        return fn(a, b) if c is None else fn(c, a, b)
-    prev = _MATMUL.fp32_precision
-    _MATMUL.fp32_precision = "bf16"
-    try:
-        return fn(a, b) if c is None else fn(c, a, b)
-    finally:
-        _MATMUL.fp32_precision = prev
-
-
-def _forward(layers: Layers, x: Tensor, bf16: bool, cache: list | None = None) -> Tensor:
+def _forward(layers: Layers, x: Tensor, cache: list | None = None) -> Tensor:
     """Members' outputs (E, B, out) for an input (B, in) shared by all; ``cache`` collects layer inputs."""
     n = len(layers)
     h = x.unsqueeze(0).expand(layers[0][0].shape[0], -1, -1)
     for i, (w, b) in enumerate(layers):
         if cache is not None:
             cache.append(h)
-        z = _gemm(torch.baddbmm, h, w, b, bf16 and 0 < i < n - 1)
+        z = torch.baddbmm(b, h, w)
         if i == n - 1:
             return z
         h = torch.relu(z)
     raise AssertionError("unreachable")
 
 
-def _backward(layers: Layers, cache: list, dz: Tensor, bf16: bool) -> list[tuple[Tensor, Tensor]]:
+def _backward(layers: Layers, cache: list, dz: Tensor) -> list[tuple[Tensor, Tensor]]:
     """(dW (E, in, out), db (E, 1, out)) per layer from dL/d(output) (E, B, out) and the forward's cache."""
     n = len(cache)
     grads = []
     for i in range(n - 1, -1, -1):
-        low = bf16 and 0 < i < n - 1
-        grads.append((_gemm(torch.bmm, cache[i].transpose(1, 2), dz, None, low), dz.sum(1, keepdim=True)))
+        grads.append((torch.bmm(cache[i].transpose(1, 2), dz), dz.sum(1, keepdim=True)))
         if i > 0:  # ReLU backward: the layer input is relu(z), > 0 exactly where z > 0
-            dh = _gemm(torch.bmm, dz, layers[i][0].transpose(1, 2), None, low)
+            dh = torch.bmm(dz, layers[i][0].transpose(1, 2))
             dz = torch.ops.aten.threshold_backward(dh, cache[i], 0.0)
     return grads[::-1]
 
@@ -278,7 +284,6 @@ class MLP(nn.Module):
         for layer in self.layers:
             _init_uniform_(layer.weight, layer.in_features, gen)
             _init_uniform_(layer.bias, layer.in_features, gen)
-        self.hidden_bf16 = False
 
     def views(self, detach: bool = True) -> Layers:
         """Layers as (W (1, in, out), b (1, 1, out)) views of the parameters; detached: no autograd."""
@@ -291,7 +296,7 @@ class MLP(nn.Module):
         return [t for dw, db in g for t in (dw[0].t().contiguous(), db.view(-1))]
 
     def forward(self, x: Tensor) -> Tensor:
-        return _forward(self.views(detach=False), x, self.hidden_bf16)[0]
+        return _forward(self.views(detach=False), x)[0]
 
 
 class GaussianPolicy(nn.Module):
@@ -313,10 +318,8 @@ class GaussianPolicy(nn.Module):
 
     def log_prob(self, obs: Tensor, act: Tensor) -> Tensor:
         """log π(a|s) summed over action dimensions, shape (B,)."""
-        mean = self(obs).float()
         log_std = self.log_std.clamp(self.log_std_min, self.log_std_max)
-        z = (act - mean) * torch.exp(-log_std)
-        return (-0.5 * z.square() - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+        return gaussian_log_prob(act, self(obs).float(), log_std)[0]
 
 
 class EnsembleLinear(nn.Module):
@@ -341,7 +344,6 @@ class TwinQ(nn.Module):
         sizes = [obs_dim + act_dim, *hidden, 1]
         self.n = n
         self.layers = nn.ModuleList(EnsembleLinear(n, a, b, gen) for a, b in itertools.pairwise(sizes))
-        self.hidden_bf16 = False
 
     def views(self, detach: bool = True) -> Layers:
         return [(m.weight.detach(), m.bias.detach()) if detach else (m.weight, m.bias) for m in self.layers]
@@ -351,7 +353,7 @@ class TwinQ(nn.Module):
 
     def forward(self, obs: Tensor, act: Tensor) -> Tensor:
         x = torch.cat([obs, act], dim=-1)
-        return _forward(self.views(detach=False), x, self.hidden_bf16).squeeze(-1)
+        return _forward(self.views(detach=False), x).squeeze(-1)
 
 
 class ValueFunction(nn.Module):
@@ -434,9 +436,6 @@ class IQL:
         self.q = TwinQ(n_c, act_dim, h, gen)
         self.v = ValueFunction(n_c, h, gen)
         self.q_target = copy.deepcopy(self.q).requires_grad_(False)
-        self.bf16 = bool(config.bf16)
-        for m in (self.actor.net, self.q, self.q_target, self.v.net):
-            m.hidden_bf16 = self.bf16
         self.obs_mean = torch.zeros(obs_dim) if obs_mean is None else obs_mean.float().clone()
         self.obs_std = torch.ones(obs_dim) if obs_std is None else obs_std.float().clone()
         adam = dict(fused=True)
@@ -451,9 +450,9 @@ class IQL:
         self.step = 0  # gradient steps done (host-side counter: no sync)
 
     def _v(self, obs: Tensor, cache: list | None = None) -> Tensor:
-        return _forward(self._views["v"], obs, self.bf16, cache)[0, :, 0]
+        return _forward(self._views["v"], obs, cache)[0, :, 0]
 
-    # --- the three losses (hand-written gradients; see the module docstring for the losses) -----------
+    # --- the three losses (the shared loss functions; hand-written gradients) --------------------------
     @torch.no_grad()
     def _update_v(self, obs: Tensor, q_target: Tensor) -> tuple[Tensor, Tensor]:
         """One Adam step on L_V = E[L2_τ(Q̄ − V(s))]; returns (loss, V(s) before the step), both detached."""
@@ -461,23 +460,20 @@ class IQL:
         cache: list = []
         v = self._v(obs, cache)
         u = q_target.detach() - v
-        weight = torch.where(u < 0, 1.0 - tau, tau)
-        loss = (weight * u.square()).mean()
+        weight = expectile_weights(u, tau)
+        loss = expectile_loss(u, tau, weight)
         dv = weight.mul_(u).mul_(-2.0 / u.shape[0])  # dL/dV
-        adam_step(
-            self.v_opt, self.v.net.grads(_backward(self._views["v"], cache, dv.view(1, -1, 1), self.bf16))
-        )
+        adam_step(self.v_opt, self.v.net.grads(_backward(self._views["v"], cache, dv.view(1, -1, 1))))
         return loss, v
 
     @torch.no_grad()
     def _update_q(self, obs: Tensor, act: Tensor, y: Tensor) -> tuple[Tensor, Tensor]:
         """Adam step on L_Q = Σ_i mean((Q_i(s, a) − y)²), y = r + γ (1 − d) V(s'); returns (loss, Q)."""
         cache: list = []
-        q = _forward(self._views["q"], torch.cat([obs, act], dim=-1), self.bf16, cache).squeeze(-1)
-        err = q - y
-        loss = err.square().mean(dim=1).sum()
-        dq = err.mul(2.0 / err.shape[1])
-        adam_step(self.q_opt, self.q.grads(_backward(self._views["q"], cache, dq.unsqueeze(-1), self.bf16)))
+        q = _forward(self._views["q"], torch.cat([obs, act], dim=-1), cache).squeeze(-1)
+        loss = q_loss(q, y)
+        dq = (q - y).mul(2.0 / q.shape[1])
+        adam_step(self.q_opt, self.q.grads(_backward(self._views["q"], cache, dq.unsqueeze(-1))))
         return loss, q
 
     @torch.no_grad()
@@ -488,18 +484,16 @@ class IQL:
         if len(self.actor_columns) < self.obs_dim:
             obs = obs.index_select(1, self._actor_idx)
         cache: list = []
-        mean = torch.tanh(_forward(self._views["actor"], obs, self.bf16, cache)[0])
+        mean = torch.tanh(_forward(self._views["actor"], obs, cache)[0])
         log_std = pi.log_std.detach()
         ls = log_std.clamp(pi.log_std_min, pi.log_std_max)
-        inv_std = torch.exp(-ls)
-        z = (act - mean) * inv_std
-        logp = (-0.5 * z.square() - ls - 0.5 * math.log(2 * math.pi)).sum(-1)
-        loss = -(w * logp).mean()
+        logp, z = gaussian_log_prob(act, mean, ls)
+        loss = awr_loss(logp, w)
         g = w.mul(-1.0 / w.shape[0]).unsqueeze(-1)  # dL/dlogπ, (B, 1)
         d_ls = (g * (z.square() - 1.0)).sum(0)
         d_log_std = d_ls * ((log_std >= pi.log_std_min) & (log_std <= pi.log_std_max))
-        d_f = (g * z * inv_std) * (1.0 - mean.square())  # through tanh
-        grads = pi.net.grads(_backward(self._views["actor"], cache, d_f.unsqueeze(0), self.bf16))
+        d_f = (g * z * torch.exp(-ls)) * (1.0 - mean.square())  # through tanh
+        grads = pi.net.grads(_backward(self._views["actor"], cache, d_f.unsqueeze(0)))
         adam_step(self.actor_opt, [d_log_std, *grads])  # parameters(): log_std first
         return loss, w
 
@@ -514,7 +508,7 @@ class IQL:
         obs, next_obs = self.critic_inputs(obs_all), self.critic_inputs(next_obs)
         policy_step = self.step % c.policy_update_period == 0
         sa = torch.cat([obs, act], dim=-1)
-        q_bar = _forward(self._views["q_target"], sa, self.bf16).amin(dim=0)[:, 0]  # Q̄ = min_i Q_target,i
+        q_bar = _forward(self._views["q_target"], sa).amin(dim=0)[:, 0]  # Q̄ = min_i Q_target,i
         if c.update_order == "rlkit":  # all from pre-update parameters
             next_v = self._v(next_obs)
             v_loss, v = self._update_v(obs, q_bar)

@@ -87,7 +87,6 @@ _TABLE1_KEYS = (
     "normalize_observations",
     "reward_transform",
     "threads",
-    "bf16",
 )
 
 

@@ -1,4 +1,4 @@
-"""``cdprl bench iql``: IQL gradient steps/s, ours vs d3rlpy 2.8.1 in the same run, plus a bf16 quality check.
+"""``cdprl bench iql``: IQL gradient steps/s, ours vs d3rlpy 2.8.1 in the same run.
 
 Workload (both libraries): obs 30 / act 3, ~100k synthetic transitions, batch 512, 2 x 256 ReLU MLPs, two
 threads, CPU. Ours runs the ``sim`` preset (policy update every 3rd step, as the paper's simulation training);
@@ -13,22 +13,12 @@ threads): no fp32 implementation of this workload can run faster on the machine.
 
 The paper's figure ``paper_t4_s_per_epoch`` = 5.4 s per 600-step epoch on a Tesla T4 (Chen et al., §4.3)
 is quoted, not measured.
-
-bf16 (``IQLConfig.bf16``: the hidden 256 x 256 layers' GEMMs in oneDNN's bf16 math mode, fp32 in and out,
-everything else fp32) is timed and checked against known answers, fp32 vs bf16, same seeds: the one-state
-bandit of tests/test_iql.py (μ* = 0.5 tanh(β/2)) and a 4-state chain with the experiment's reward scale,
-r ∈ {2.8, 2.84}, γ = 0.99, τ = 0.85, where the true advantage gap Q(s, a+) − Q(s, a−) is 0.04 and
-V_k = (2.8 + 0.04 τ)(1 − γ^(4−k))/(1 − γ). ``bf16_quality_gate`` holds when every bf16 error is at most 1.5x
-the fp32 one; bf16 could be the default only then. Measured (4 seeds, hidden 32): V error 0.015 vs 0.0055,
-gap error 0.0076 vs 0.0037, bandit μ error 0.0017 vs 0.0003 — it fails, so training stays fp32. (bf16
-*autocast*, tried before, cast the output layer too: V error 0.198 vs 0.006, at only 1.08x the speed.)
 """
 
 from __future__ import annotations
 
 import contextlib
 import io
-import math
 import os
 import statistics
 import tempfile
@@ -40,7 +30,7 @@ import numpy as np
 import torch
 
 from cdprl.dataset import read_dataset, synthetic_dataset, write_dataset
-from cdprl.iql import IQL, Batch, IQLConfig, preset
+from cdprl.iql import IQL, preset
 from cdprl.training import Data, tune_malloc
 
 PAPER_T4_S_PER_EPOCH = 5.4  # Chen et al. §4.3: "about 5.4 s/epoch" on a Tesla T4 (600 steps)
@@ -48,14 +38,9 @@ THREADS, BATCH, HIDDEN = 2, 512, (256, 256)
 BLOCKS, OURS_STEPS, D3_STEPS = 4, 150, 40
 
 
-def _ours(data: Data, bf16: bool, policy_update_period: int = 3):
+def _ours(data: Data, policy_update_period: int = 3):
     cfg = preset(
-        "sim",
-        threads=THREADS,
-        batch_size=BATCH,
-        hidden=HIDDEN,
-        bf16=bf16,
-        policy_update_period=policy_update_period,
+        "sim", threads=THREADS, batch_size=BATCH, hidden=HIDDEN, policy_update_period=policy_update_period
     )
     iql = IQL(data.obs_dim, data.act_dim, cfg, data.obs_mean, data.obs_std)
     gen = torch.Generator().manual_seed(0)
@@ -142,49 +127,6 @@ def _rate(fn, n: int) -> float:
     return n / (time.perf_counter() - t)
 
 
-def _fit(iql: IQL, d: dict[str, torch.Tensor], steps: int, full: bool) -> None:
-    g = torch.Generator().manual_seed(0)
-    n = d["obs"].shape[0]
-    for _ in range(steps):
-        i = torch.arange(n) if full else torch.randint(n, (iql.config.batch_size,), generator=g)
-        iql.update(Batch(*(d[k][i] for k in ("obs", "act", "rew", "mask", "next_obs"))))
-
-
-def bf16_quality() -> dict[str, float]:
-    """Known-answer errors for fp32 and bf16 autocast (small nets, 1 thread; see module docstring)."""
-    small = dict(hidden=(32, 32), batch_size=128, normalize_observations=False, target_tau=0.1, threads=1)
-    out: dict[str, float] = {}
-    n = 128
-    act = torch.tensor([0.5, -0.5]).repeat(n // 2)[:, None]
-    bandit = {"obs": torch.zeros(n, 1), "act": act, "rew": act[:, 0].clone(), "mask": torch.zeros(n)}
-    bandit["next_obs"] = bandit["obs"]
-    k, gamma, tau = 4, 0.99, 0.85
-    s = torch.arange(k).repeat_interleave(2).repeat(64)
-    r01 = torch.tensor([0.0, 1.0]).repeat(k * 64)
-    eye = torch.eye(k)
-    chain = {"obs": eye[s], "act": (2 * r01 - 1)[:, None], "rew": 2.8 + 0.04 * r01}
-    chain.update(mask=(s != k - 1).float(), next_obs=eye[(s + 1) % k])
-    v_true = (2.8 + 0.04 * tau) * (1 - gamma ** (k - np.arange(k))) / (1 - gamma)
-    for tag, bf16 in (("fp32", False), ("bf16", True)):  # bf16: IQLConfig.bf16 (hidden-layer GEMMs)
-        cfg = IQLConfig(**small, policy_lr=3e-3, value_lr=3e-3, bf16=bf16)
-        iql = IQL(1, 1, cfg)
-        _fit(iql, bandit, 1000, full=True)
-        with torch.no_grad():
-            mu = float(iql.actor(torch.zeros(1, 1)))
-        out[f"bandit_mu_abs_err_{tag}"] = abs(mu - 0.5 * math.tanh(2.5))
-        cfg = IQLConfig(
-            **small, expectile=tau, discount=gamma, value_lr=3e-3, policy_update_period=10**6, bf16=bf16
-        )
-        iql = IQL(k, 1, cfg)
-        _fit(iql, chain, 2500, full=False)
-        with torch.no_grad():
-            v = iql.v(eye).numpy()
-            q = iql.q(torch.cat([eye, eye]), torch.cat([torch.ones(k, 1), -torch.ones(k, 1)])).mean(0).numpy()
-        out[f"chain_v_max_abs_err_{tag}"] = float(np.abs(v - v_true).max())
-        out[f"chain_adv_gap_max_abs_err_{tag}"] = float(np.abs(q[:k] - q[k:] - 0.04).max())
-    return out
-
-
 def run() -> dict[str, Any]:
     threads, det = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
     malloc_tuned = tune_malloc()  # as cdprl.training does; process-wide, so d3rlpy gets it too
@@ -197,13 +139,13 @@ def run() -> dict[str, Any]:
             write_dataset(path, arrays, infos, attrs, compression=None)
             ds = read_dataset(path)
         data = Data(ds, preset("sim"))
-        ours, ours_bf16, ours_pi1 = _ours(data, False), _ours(data, True), _ours(data, False, 1)
+        ours, ours_pi1 = _ours(data), _ours(data, 1)
         d3, d3_version = _d3rlpy(arrays)
         gflop, gemms = _gemm_cap(data.obs_dim, data.act_dim)
         load0 = os.getloadavg()[0]
-        for fn in (ours, ours_bf16, ours_pi1, d3, gemms):
+        for fn in (ours, ours_pi1, d3, gemms):
             fn(30)  # warm-up (allocator, thread pool, oneDNN primitives)
-        contenders = {"ours": ours, "d3rlpy": d3, "bf16": ours_bf16, "pi1": ours_pi1, "gemm": gemms}
+        contenders = {"ours": ours, "d3rlpy": d3, "pi1": ours_pi1, "gemm": gemms}
         n_steps = {"d3rlpy": D3_STEPS, "gemm": OURS_STEPS // 2}
         rates: dict[str, list[float]] = {k: [] for k in contenders}
         for _ in range(BLOCKS):
@@ -229,9 +171,6 @@ def run() -> dict[str, Any]:
         "gflop_per_step": round(gflop, 3),
         "fp32_gemm_cap_steps_per_s": round(med["gemm"], 1),
         "fp32_gemm_cap_paper_scale_minutes": round(300 * 600 / med["gemm"] / 60, 1),
-        "bf16_steps_per_s": round(med["bf16"], 1),
-        "bf16_speedup_vs_fp32": round(med["bf16"] / sps, 2),
-        "bf16_paper_scale_minutes": round(300 * 600 / med["bf16"] / 60, 1),
         "d3rlpy_version": d3_version,
         "torch_version": torch.__version__,
         "threads": THREADS,
@@ -240,10 +179,4 @@ def run() -> dict[str, Any]:
         "loadavg_1min_start_end": [round(load0, 2), round(load1, 2)],
         "malloc_tuned": malloc_tuned,
     }
-    quality = bf16_quality()
-    res.update({k: round(v, 5) for k, v in quality.items()})
-    res["bf16_quality_gate"] = all(
-        quality[k.replace("_fp32", "_bf16")] <= 1.5 * v for k, v in quality.items() if k.endswith("_fp32")
-    )
-    res["bf16_is_default"] = IQLConfig().bf16
     return res
