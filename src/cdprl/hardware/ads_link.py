@@ -22,7 +22,7 @@ import numpy as np
 
 from cdprl.errors import CdprlError
 from cdprl.hardware.interfaces import Clock, PlcSample, SystemClock
-from cdprl.hardware.safety import AllowList
+from cdprl.hardware.safety import SYNC_TOL_M, AllowList, SafetyError, SafetyLimits
 from cdprl.hardware.symbols import PlcSymbols, SymbolSpec
 
 ADSIGRP_SYM_VALBYHND = 0xF005
@@ -78,7 +78,11 @@ class AdsPlcLink:
     """:class:`~cdprl.hardware.interfaces.PlcLink` over ADS.
 
     ``ip`` may be ``"host"`` or ``"host:port"`` (a loopback test server on a free port). Writes are limited
-    to ``symbols.writable`` (``aComp``, ``nSeq``); anything else raises ``SafetyError`` before any ADS call.
+    to the fixed allow-list (``GVL_CDPR.aComp``, ``GVL_CDPR.nSeq``, or the aliases ``write_aliases`` gives
+    for these two roles: ``{"comp": ..., "seq": ...}``); anything else raises ``SafetyError`` before any ADS
+    call. Every written value is checked: the increment must be 3 finite values and is clipped to
+    ``limits.max_step_m`` per axis, the sequence number must be a UDINT, and both travel together in one sum
+    write (a sequence number alone would make the PLC latch a stale increment).
     """
 
     def __init__(
@@ -91,6 +95,8 @@ class AdsPlcLink:
         timeout_ms: int = 30,
         access: str = "handles",
         clock: Clock | None = None,
+        limits: SafetyLimits | None = None,
+        write_aliases: Mapping[str, str] | None = None,
     ) -> None:
         if access not in ("handles", "by_name"):
             raise ValueError("access must be 'handles' or 'by_name'")
@@ -100,7 +106,10 @@ class AdsPlcLink:
         self.symbols = symbols or PlcSymbols()
         self.timeout_ms, self.access = timeout_ms, access
         self.clock = clock or SystemClock()
-        self.allow = AllowList(self.symbols.writable)
+        self.limits = limits or SafetyLimits()
+        state = {x.name for x in (*self.symbols.read_specs(), *PlcSymbols().read_specs())}
+        self.allow = AllowList.for_roles(self.symbols.comp, self.symbols.seq, write_aliases, forbidden=state)
+        self.n_clipped = 0  # increments clipped to limits.max_step_m by the link
         self._read = self.symbols.read_specs()
         self._write = {s.name: s for s in self.symbols.write_specs()}
         self._conn: Any = None
@@ -200,17 +209,37 @@ class AdsPlcLink:
 
     def write_compensation(self, values_m: np.ndarray, seq: int) -> None:
         """Write the compensation increment (3,) m and its sequence number in one sum write (nSeq last)."""
-        v = np.asarray(values_m, dtype=float)
+        self.write_symbols({self.symbols.comp: values_m, self.symbols.seq: seq})
+
+    def _checked(self, values: Mapping[str, Any]) -> dict[str, Any]:
+        """The values to write, validated: exactly {aComp, nSeq}, a finite increment clipped to the step
+        bound, a UDINT sequence number. Raises ``SafetyError`` before any ADS call."""
+        self.allow.check(values)
+        comp, seq = self.symbols.comp, self.symbols.seq
+        if set(values) != {comp, seq}:
+            raise SafetyError(
+                f"{comp} and {seq} must be written together in one sum write, got {sorted(values)}"
+            )
+        v = np.asarray(values[comp], dtype=float)
         if v.shape != (3,) or not np.all(np.isfinite(v)):
-            raise ValueError(f"compensation must be 3 finite values, got {values_m!r}")
-        self.write_symbols({self.symbols.comp: v, self.symbols.seq: seq})
+            raise SafetyError(f"{comp}: compensation must be 3 finite values, got {values[comp]!r}")
+        lim = self.limits.max_step_m
+        clipped = v
+        if np.any(np.abs(v) > lim + SYNC_TOL_M):  # 1 nm: the guard's (cum + step) - cum rounding
+            clipped = np.clip(v, -lim, lim)
+            self.n_clipped += 1
+        n = values[seq]
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or not 0 <= int(n) <= _UDINT_MAX:
+            raise SafetyError(f"{seq}: sequence number must be an integer in [0, {_UDINT_MAX}], got {n!r}")
+        return {comp: clipped, seq: int(n)}
 
     def write_symbols(self, values: Mapping[str, Any]) -> None:
-        """Write allow-listed symbols (SI values) in one sum write, in the given order.
+        """Write the compensation command (SI values) in one sum write, ``aComp`` before ``nSeq``.
 
-        Raises ``SafetyError`` for any symbol outside the allow-list before touching the link.
+        Raises ``SafetyError`` for any symbol outside the allow-list, a missing ``aComp`` or ``nSeq``, a
+        non-finite increment or a bad sequence number, before touching the link.
         """
-        self.allow.check(values)
+        values = self._checked(values)
         conn, pyads = self._require_open(), _pyads()
         specs: Sequence[SymbolSpec] = [self._write[name] for name in values]
         payload = [encode(s, values[s.name]) for s in specs]

@@ -21,6 +21,18 @@ PLC program contract (what the real TwinCAT program must do the same way), each 
    ``aTension``, ``aRefPos``, ``aCompCum``, ``fPlcTime`` and ``nCycle``.
 
 No new ``nSeq`` = no new increment: the PLC holds the compensation it has.
+
+Interlocks (the PLC enforces the compensation limits itself; the host's :class:`SafetyGuard` is a second
+line, never the only one). With ``limits`` = :class:`SafetyLimits` (max_step, max_cum), in step 1:
+
+* a latched ``aComp`` that is not finite is refused: nothing of it is applied (``nSeqAck`` still follows
+  ``nSeq``, so the host sees the command was processed), counted in ``rejected``;
+* each axis of the increment is clipped to |act_t| <= max_step (compared in PLC units, mm, with the same
+  1 nm tolerance);
+* when an increment starts, it is reduced so that act_cum + act_t stays within |.| <= max_cum (1 nm
+  tolerance for the m/mm rounding), counted in ``clamped``; a PLC already beyond the bound only moves back;
+* ``aComp`` is reset to 0 once latched (the PLC consumes it), so a new ``nSeq`` written alone applies
+  nothing instead of repeating the previous increment.
 """
 
 from __future__ import annotations
@@ -35,6 +47,7 @@ import numpy as np
 
 from cdprl.hardware.ads_link import ADSIGRP_SYM_VALBYHND, decode, encode
 from cdprl.hardware.interfaces import Clock, PlantStepper, PlcLog, SystemClock
+from cdprl.hardware.safety import SYNC_TOL_M, SafetyLimits
 from cdprl.hardware.symbols import PlcSymbols, SymbolSpec
 
 ADSERR_DEVICE_SYMBOLNOTFOUND = 1808
@@ -95,12 +108,16 @@ class EmulatedPlc:
         observers: tuple[Callable[[float, np.ndarray], None], ...] = (),
         record: bool = True,
         latch: str = "immediate",
+        limits: SafetyLimits | None = None,
     ) -> None:
         if host not in ("127.0.0.1", "localhost"):
             raise ValueError("the emulated PLC serves loopback only")
         if latch not in ("immediate", "boundary"):
             raise ValueError("latch must be 'immediate' or 'boundary'")
         self.latch = latch
+        self.limits = limits or SafetyLimits()
+        self.rejected = 0  # latched commands refused (non-finite aComp)
+        self.clamped = 0  # increments reduced to keep the cumulative compensation within max_cum
         self.stepper, self.symbols = stepper, symbols or PlcSymbols()
         self.dt_s = float(stepper.dt_s)
         self.host, self._port, self.realtime = host, port, realtime
@@ -229,6 +246,33 @@ class EmulatedPlc:
     def _set(self, name: str, values: Any) -> None:
         self._vars[name].write(encode(self._specs[name], values))
 
+    def _take_comp(self) -> np.ndarray:
+        """The latched ``aComp`` (SI), checked and clipped to the step bound; resets ``aComp`` to 0."""
+        spec = self._specs[self.symbols.comp]
+        raw = np.frombuffer(self._vars[spec.name].value, dtype=spec.dtype, count=spec.count).astype(float)
+        self._vars[spec.name].write(bytes(spec.size))  # consumed: a bare nSeq applies nothing
+        if not np.all(np.isfinite(raw)):
+            self.rejected += 1
+            return np.zeros(3)
+        lim = self.limits.max_step_m / spec.to_si  # PLC units, as the host encodes its bound
+        if np.any(np.abs(raw) > lim + SYNC_TOL_M / spec.to_si):  # 1 nm tolerance for rounding
+            raw = np.clip(raw, -lim, lim)
+        return raw * spec.to_si
+
+    def _bounded(self, inc: np.ndarray) -> np.ndarray:
+        """``inc`` reduced so that act_cum + inc stays within max_cum (a PLC beyond it only moves back)."""
+        lim = self.limits.max_cum_m
+        end = self._cum + inc
+        over = np.abs(end) > lim + SYNC_TOL_M
+        if not np.any(over):
+            return inc
+        self.clamped += 1
+        bounded = np.clip(end, -lim, lim) - self._cum
+        back = np.where(
+            np.abs(self._cum) > lim, np.where(np.sign(inc) == np.sign(self._cum), 0.0, inc), bounded
+        )
+        return np.where(over, back, inc)
+
     def run_cycles(self, n: int) -> None:
         """Run ``n`` PLC cycles now (each under the ADS lock)."""
         s = self.symbols
@@ -238,14 +282,15 @@ class EmulatedPlc:
                 if seq != self._last_seq:
                     self._last_seq = seq
                     self._set(s.seq_ack, seq)
+                    new = self._take_comp()
                     if self.latch == "immediate":
                         self._cum = self._cum + self._inc  # the unfinished increment completes at once
-                        self._inc, self._seg = self._get(s.comp), 0
+                        self._inc, self._seg = self._bounded(new), 0
                     else:  # executed from the next action boundary on (a newer command replaces it)
-                        self._pending = self._get(s.comp)
+                        self._pending = new
                 if self._pending is not None and self.cycle % self.segments == 0:
                     # at a boundary the running increment has finished (folded after its 20th segment)
-                    self._inc, self._seg, self._pending = self._pending, 0, None
+                    self._inc, self._seg, self._pending = self._bounded(self._pending), 0, None
                 self._seg = min(self._seg + 1, self.segments)
                 comp = self._cum + self._inc * (self._seg / self.segments)
                 if self._seg == self.segments:

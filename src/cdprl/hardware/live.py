@@ -8,8 +8,13 @@ Per action cycle k (scheduled at t0 + k * period on the injected clock):
    the cycle holds (zero increment) and counts it; a late result is discarded, and while the worker is
    still busy later cycles hold too. With ``policy_time_s`` set (the lock-stepped emulated lab,
    :mod:`cdprl.hardware.lockstep`) the policy runs inline and the clock advances by that modelled time;
-3. :class:`SafetyGuard` clips the action (0.3 mm per axis, cumulative bound);
+3. :class:`SafetyGuard` clips the action (0.3 mm per axis, cumulative bound on the PLC's own ``aCompCum``:
+   taken at the first read and checked at every read, see :meth:`SafetyGuard.observe`);
 4. one :meth:`PlcLink.write_compensation` with a new sequence number.
+
+One loop per PLC: :meth:`LiveLoop.run` holds a host lock on the link's target (:class:`PlcLock`) and a
+second loop on the same PLC is refused. A PLC that publishes no ``aCompCum`` is refused too (safe stop).
+:class:`LiveSettings` reads the ``lab.live`` config section (target, deadline) and builds the link and loop.
 
 A link failure (ADS error or timeout) in 2. or 4. ends the run in a safe stop: the guard stops, one
 best-effort zero increment is sent, and no command is retried (increment and sequence number travel in
@@ -30,12 +35,14 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
+from cdprl.errors import CdprlError
 from cdprl.hardware.ads_link import PlcLinkError
 from cdprl.hardware.interfaces import Clock, PlcLink, PlcSample, SystemClock
-from cdprl.hardware.safety import SafetyGuard
+from cdprl.hardware.safety import PlcLock, SafetyError, SafetyGuard, SafetyLimits
 
 Policy = Callable[[np.ndarray], np.ndarray]
 ObservationFn = Callable[[PlcSample, "PlcSample | None", np.ndarray], np.ndarray]
@@ -164,7 +171,11 @@ class LiveLoop:
 
     def run(self, n_cycles: int) -> LiveLog:
         """Run ``n_cycles`` action cycles (stops early on a link failure, a policy exception or a
-        non-finite observation or action)."""
+        non-finite observation or action). Raises ``SafetyError`` if another loop drives the same PLC."""
+        with PlcLock(_target(self.link)):
+            return self._run(n_cycles)
+
+    def _run(self, n_cycles: int) -> LiveLog:
         log, clk = LiveLog(), self.clock
         worker = _Worker(self.policy) if self.policy_time_s is None else None
         per_action = round(self.period_s / self.plc_dt_s)
@@ -189,6 +200,16 @@ class LiveLoop:
                 cycle0, self.seq = sample.cycle, int(sample.seq_ack or 0)
                 if self.plc_cycle0 is not None:
                     cycle0 = self.plc_cycle0
+            if sample.comp_cum_m is None:
+                self._safe_stop(
+                    log, f"cycle {k}: the PLC publishes no aCompCum; the cumulative bound needs it"
+                )
+                break
+            try:  # the cumulative bound on the PLC's own state (synced at the first read)
+                synced = self.guard.observe(sample.comp_cum_m, last_action)
+            except SafetyError as exc:
+                self._safe_stop(log, f"cycle {k}: {exc}")
+                break
             obs = self.observation(sample, prev, last_action)
             if not np.all(np.isfinite(obs)):
                 self._safe_stop(log, f"cycle {k}: non-finite observation, not passed to the policy")
@@ -224,6 +245,8 @@ class LiveLoop:
             else:
                 inc, flags = self.guard.filter(raw)
                 held = "invalid" in flags
+            if not synced:
+                flags = (*flags, "resync")
             self.seq = (self.seq + 1) % 2**32
             try:
                 self.link.write_compensation(inc, self.seq)
@@ -259,3 +282,70 @@ class LiveLoop:
             )
             prev, last_action = sample, inc
         return log
+
+
+def _target(link: Any) -> str:
+    """The PLC a link drives (the lock key): its ``target``, or that of the link it wraps."""
+    for obj in (link, getattr(link, "link", None)):
+        t = getattr(obj, "target", None)
+        if isinstance(t, str):
+            return t
+    return f"link {id(link):#x}"
+
+
+@dataclass(frozen=True)
+class LiveSettings:
+    """The ``lab.live`` config section: the PLC's AMS NetId, host and ADS port, and the policy deadline."""
+
+    ams_net_id: str
+    host: str
+    port: int
+    deadline_ms: float
+    period_s: float = 0.040
+    plc_dt_s: float = 0.002
+    max_step_m: float = 0.3e-3
+
+    @classmethod
+    def from_config(cls, cfg: dict[str, Any], source: str = "config") -> LiveSettings:
+        """Validated settings; a one-line ``CdprlError`` naming the ``lab.live`` key otherwise."""
+        live, c = cfg["lab"]["live"], cfg["collect"]["experiment"]
+        period_ms = float(c["dt_action"]) * 1e3
+        for key in ("ams_net_id", "host"):
+            if not str(live[key]).strip():
+                raise CdprlError(f"{source}: lab.live.{key}: required for the live link (empty)")
+        d = float(live["deadline_ms"])
+        if not 0 < d < period_ms:
+            raise CdprlError(
+                f"{source}: lab.live.deadline_ms: {d:g} must be below the action period {period_ms:g} ms "
+                "(collect.experiment.dt_action), leaving time for the write"
+            )
+        return cls(
+            ams_net_id=str(live["ams_net_id"]),
+            host=str(live["host"]),
+            port=int(live["port"]),
+            deadline_ms=d,
+            period_s=float(c["dt_action"]),
+            plc_dt_s=float(c["dt_plc"]),
+            max_step_m=float(cfg["mdp"]["action_bound_m"]),
+        )
+
+    def link(self, **kw: Any) -> Any:
+        """An (unopened) :class:`~cdprl.hardware.ads_link.AdsPlcLink` to the configured PLC."""
+        from cdprl.hardware.ads_link import AdsPlcLink
+
+        return AdsPlcLink(
+            self.ams_net_id, self.host, self.port, limits=SafetyLimits(max_step_m=self.max_step_m), **kw
+        )
+
+    def loop(self, link: PlcLink, policy: Policy, **kw: Any) -> LiveLoop:
+        """A :class:`LiveLoop` with the configured period, deadline and step bound."""
+        guard = kw.pop("guard", None) or SafetyGuard(SafetyLimits(max_step_m=self.max_step_m))
+        return LiveLoop(
+            link,
+            policy,
+            guard,
+            period_s=self.period_s,
+            deadline_s=self.deadline_ms * 1e-3,
+            plc_dt_s=self.plc_dt_s,
+            **kw,
+        )

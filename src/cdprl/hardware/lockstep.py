@@ -64,6 +64,11 @@ class LatentLink:
         self.read_ms, self.write_ms = tuple(read_ms), tuple(write_ms)
         self.wall_s: list[tuple[str, float]] = []  # ("read" | "write", loopback wall time [s])
 
+    @property
+    def target(self) -> str:
+        """The wrapped link's PLC target (the key of the one-loop-per-PLC lock)."""
+        return str(getattr(self.link, "target", f"link {id(self.link):#x}"))
+
     def open(self) -> None:
         self.link.open()
 

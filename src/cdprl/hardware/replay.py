@@ -144,7 +144,8 @@ class FileLogSource:
 
 class ReplayPlcLink:
     """A :class:`PlcLink` that plays a :class:`PlcLog` back in (injected-clock) real time; writes are
-    recorded in ``writes`` as (host time, values (3,), seq), never sent anywhere."""
+    recorded in ``writes`` as (host time, values (3,), seq), never sent anywhere. Its ``aCompCum`` is the sum
+    of the increments written to it (a PLC that applies each one at once), its ``nSeqAck`` the last seq."""
 
     def __init__(self, log: PlcLog, clock: Clock | None = None) -> None:
         self.log, self.clock = log, clock or SystemClock()
@@ -179,6 +180,8 @@ class ReplayPlcLink:
             lg.enc_len_m[i],
             lg.tension_n[i],
             pos,
+            comp_cum_m=sum((w[1] for w in self.writes), np.zeros(3)),
+            seq_ack=self.writes[-1][2] if self.writes else 0,
             host_t_s=now,
         )
 

@@ -11,8 +11,12 @@ The PLC program (TwinCAT 3, 2 ms task) is expected to declare, in ``GVL_CDPR``::
     aRefPos  : ARRAY [1..3] OF LREAL;  // reference platform position p_r, mm                  (PLC writes)
     aCompCum : ARRAY [1..3] OF LREAL;  // compensation currently applied, act_cum + act^i, mm  (PLC writes)
     nSeqAck  : UDINT;                  // last latched compensation sequence number            (PLC writes)
-    aComp    : ARRAY [1..3] OF LREAL;  // compensation increment act_t for the next action, mm (host writes)
+    aComp    : ARRAY [1..3] OF LREAL;  // compensation increment act_t for the next action, mm (host writes;
+                                       //   the PLC resets it to 0 when it latches it)
     nSeq     : UDINT;                  // sequence number of aComp; a change latches it         (host writes)
+
+The host may write ``aComp`` and ``nSeq`` only (:data:`cdprl.hardware.safety.WRITABLE`), both in one sum
+write; the PLC's own checks of these values are listed in :mod:`cdprl.hardware.emulated_plc`.
 
 Lengths are in mm on the PLC (TwinCAT motion convention); ``length_unit_m`` converts at the boundary.
 Scope View records array elements under their SymbolName with 1-based indices, e.g.
@@ -105,8 +109,3 @@ class PlcSymbols:
 
     def all_specs(self) -> tuple[SymbolSpec, ...]:
         return self.read_specs() + self.write_specs()
-
-    @property
-    def writable(self) -> frozenset[str]:
-        """The only symbols the host may write (the safety allow-list)."""
-        return frozenset(s.name for s in self.write_specs())

@@ -117,11 +117,13 @@ class LabContext:
         """A started emulated PLC (lock-stepped) and an open ADS link to it, both closed on exit."""
         from cdprl.hardware.ads_link import AdsPlcLink
         from cdprl.hardware.emulated_plc import EmulatedPlc
+        from cdprl.hardware.safety import SafetyLimits
 
         latch = "boundary" if self.timing.adjustment else "immediate"
         idle = _IdlePlant(self.timing.dt_plc, self.robot.n_cables)
-        plc = EmulatedPlc(idle, realtime=False, segments=self.timing.segments, latch=latch)
-        with plc, AdsPlcLink(plc.net_id, plc.ip, timeout_ms=1000) as link:
+        limits = SafetyLimits(max_step_m=self.bound)
+        plc = EmulatedPlc(idle, realtime=False, segments=self.timing.segments, latch=latch, limits=limits)
+        with plc, AdsPlcLink(plc.net_id, plc.ip, timeout_ms=1000, limits=limits) as link:
             yield plc, link
 
 

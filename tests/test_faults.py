@@ -1,0 +1,172 @@
+"""Fault injection: every probe of the reliability review, each asserting the specific error or behaviour.
+
+Groups: the live link's limits on the PLC's own state (2), strict inputs (3), per-episode fault isolation of
+the lab build (4), files and other holes (5). The counts are in README "Reliability".
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from test_hw_ads import FirstOrderPlant
+
+from cdprl.config import load_config
+from cdprl.errors import CdprlError
+from cdprl.hardware.ads_link import AdsPlcLink
+from cdprl.hardware.emulated_plc import EmulatedPlc
+from cdprl.hardware.live import LiveLoop, LiveSettings
+from cdprl.hardware.lockstep import LockstepClock
+from cdprl.hardware.safety import SafetyError, SafetyGuard
+from cdprl.hardware.symbols import PlcSymbols
+
+pytestmark = pytest.mark.timeout(120)
+S = PlcSymbols()
+STEP = 0.3e-3
+
+
+# ---- 2. the live link's limits on the PLC's own state ------------------------------------------------
+@pytest.fixture
+def lockstep_plc():
+    plc = EmulatedPlc(FirstOrderPlant(), realtime=False).start()
+    try:
+        yield plc, LockstepClock(plc)
+    finally:
+        plc.stop()
+
+
+def _loop_cycles(plc, clock, n: int) -> LiveLoop:
+    """One connection: a fresh link, guard and loop pushing +0.3 mm in x for ``n`` cycles."""
+    with AdsPlcLink(plc.net_id, plc.ip, timeout_ms=1000) as link:
+        loop = LiveLoop(
+            link, lambda obs: np.array([STEP, 0.0, 0.0]), SafetyGuard(), clock=clock, policy_time_s=5e-4
+        )
+        log = loop.run(n)
+        assert not log.stopped, log.stop_reason
+        clock.sleep(0.1)  # the last increment runs out
+    return loop
+
+
+def test_cumulative_bound_holds_on_the_plc_over_two_connections(lockstep_plc):
+    plc, clock = lockstep_plc
+    _loop_cycles(plc, clock, 99)
+    np.testing.assert_allclose(plc.read_symbol(S.comp_cum)[0], 99 * STEP, atol=1e-9)
+    second = _loop_cycles(plc, clock, 20)
+    assert plc.read_symbol(S.comp_cum)[0] <= 30e-3 + 1e-9  # was 35.7 mm: the new guard started at 0
+    np.testing.assert_allclose(plc.read_symbol(S.comp_cum)[0], 30e-3, atol=1e-9)
+    assert second.guard.counters.cum_clipped == 19
+
+
+def _raw_write(plc, comp_mm=None, seq=None) -> None:
+    """Write PLC symbols with plain pyads (no host checks): what a buggy or foreign client can do."""
+    import pyads
+
+    conn = pyads.Connection(plc.net_id, 851, plc.ip)
+    conn.open()
+    try:
+        if comp_mm is not None:
+            conn.write_by_name(S.comp, list(map(float, comp_mm)), pyads.PLCTYPE_LREAL * 3)
+        if seq is not None:
+            conn.write_by_name(S.seq, int(seq), pyads.PLCTYPE_UDINT)
+    finally:
+        conn.close()
+
+
+def test_emulated_plc_enforces_the_step_and_cumulative_limits_itself(lockstep_plc):
+    plc, clock = lockstep_plc
+    _raw_write(plc, [1000.0, -0.1, 0.0], 1)  # a 1 m increment, past every host check
+    clock.sleep(0.1)
+    np.testing.assert_allclose(plc.read_symbol(S.comp_cum), [STEP, -1e-4, 0.0], atol=1e-12)
+    for k in range(2, 200):  # 198 more full-size increments: the PLC stops at 30 mm
+        _raw_write(plc, [0.3, 0.0, 0.0], k)
+        clock.sleep(0.04)
+    clock.sleep(0.1)
+    np.testing.assert_allclose(plc.read_symbol(S.comp_cum)[0], 30e-3, atol=1e-9)
+    assert plc.clamped > 0
+    _raw_write(plc, [float("nan"), 0.0, 0.0], 500)  # refused, nothing applied
+    clock.sleep(0.1)
+    assert plc.rejected == 1 and np.all(np.isfinite(plc.read_symbol(S.comp_cum)))
+    np.testing.assert_allclose(plc.read_symbol(S.comp_cum)[0], 30e-3, atol=1e-9)
+
+
+def test_a_bare_sequence_number_applies_nothing(lockstep_plc):
+    plc, clock = lockstep_plc
+    _raw_write(plc, [0.2, 0.0, 0.0], 1)
+    clock.sleep(0.1)
+    _raw_write(plc, None, 2)  # nSeq alone: used to apply the previous 0.2 mm again
+    clock.sleep(0.1)
+    assert plc.read_symbol(S.seq_ack)[0] == 2
+    np.testing.assert_allclose(plc.read_symbol(S.comp_cum), [0.2e-3, 0.0, 0.0], atol=1e-12)
+    with AdsPlcLink(plc.net_id, plc.ip, timeout_ms=1000) as link:
+        n0 = plc.n_requests
+        with pytest.raises(SafetyError, match=r"must be written together"):
+            link.write_symbols({S.seq: 3})
+        assert plc.n_requests == n0
+
+
+def test_link_clips_the_increment_and_refuses_non_finite_values(lockstep_plc):
+    plc, _ = lockstep_plc
+    with AdsPlcLink(plc.net_id, plc.ip, timeout_ms=1000) as link:
+        link.write_compensation(np.array([1.0, -1.0, 1e-4]), 1)  # 1 m: clipped before it leaves the host
+        np.testing.assert_allclose(plc.read_symbol(S.comp), [STEP, -STEP, 1e-4], atol=1e-15)
+        assert link.n_clipped == 1
+        n0 = plc.n_requests
+        for bad in ([np.nan, 0, 0], [0, np.inf, 0], [0, 0]):
+            with pytest.raises(SafetyError, match=r"GVL_CDPR\.aComp: compensation must be 3 finite values"):
+                link.write_symbols({S.comp: np.array(bad, float), S.seq: 2})
+        with pytest.raises(SafetyError, match=r"GVL_CDPR\.nSeq: sequence number"):
+            link.write_symbols({S.comp: np.zeros(3), S.seq: -1})
+        assert plc.n_requests == n0
+
+
+def test_allow_list_is_fixed_not_derived_from_the_symbol_map(lockstep_plc):
+    plc, _ = lockstep_plc
+    with pytest.raises(SafetyError, match=r"write symbol comp = 'GVL_CDPR.aRefPos' is neither"):
+        AdsPlcLink(plc.net_id, plc.ip, symbols=PlcSymbols(comp="GVL_CDPR.aRefPos"))
+    with pytest.raises(SafetyError, match=r"is a state symbol"):
+        AdsPlcLink(
+            plc.net_id,
+            plc.ip,
+            symbols=PlcSymbols(comp="GVL_CDPR.aRefLen"),
+            write_aliases={"comp": "GVL_CDPR.aRefLen"},
+        )
+    link = AdsPlcLink(
+        plc.net_id, plc.ip, symbols=PlcSymbols(comp="MAIN.aComp"), write_aliases={"comp": "MAIN.aComp"}
+    )
+    assert link.allow.names == {"MAIN.aComp", "GVL_CDPR.nSeq"}
+
+
+def test_a_second_live_loop_on_the_same_plc_is_refused(tmp_path, monkeypatch):
+    monkeypatch.setenv("CDPRL_LOCK_DIR", str(tmp_path))
+    with EmulatedPlc(FirstOrderPlant()) as plc:
+        with (
+            AdsPlcLink(plc.net_id, plc.ip, timeout_ms=30) as a,
+            AdsPlcLink(plc.net_id, plc.ip, timeout_ms=30) as b,
+        ):
+            first = LiveLoop(a, lambda obs: np.full(3, 1e-5))
+            out: list = []
+            th = threading.Thread(target=lambda: out.append(first.run(15)))
+            th.start()
+            time.sleep(0.2)
+            with pytest.raises(SafetyError, match=r"another live loop is driving it"):
+                LiveLoop(b, lambda obs: np.full(3, 1e-5)).run(3)
+            th.join()
+            assert not out[0].stopped and len(out[0].records) == 15
+            assert not LiveLoop(b, lambda obs: np.zeros(3)).run(2).stopped  # released after the first
+
+
+def test_lab_live_settings_reach_the_live_loop():
+    cfg = load_config("config/ci.yaml")
+    cfg["lab"]["live"].update(ams_net_id="5.1.2.3.1.1", host="10.0.0.2")
+    with pytest.raises(CdprlError, match=r"lab\.live\.deadline_ms: 40 must be below the action period 40 ms"):
+        LiveSettings.from_config(cfg)
+    cfg["lab"]["live"]["deadline_ms"] = 30
+    st = LiveSettings.from_config(cfg)
+    loop = st.loop(st.link(), lambda obs: np.zeros(3))
+    assert loop.deadline_s == pytest.approx(0.030) and loop.period_s == 0.04
+    assert st.link().target == "10.0.0.2 (AMS 5.1.2.3.1.1:851)"
+    cfg["lab"]["live"]["host"] = ""
+    with pytest.raises(CdprlError, match=r"lab\.live\.host: required"):
+        LiveSettings.from_config(cfg)
