@@ -170,3 +170,79 @@ def test_lab_live_settings_reach_the_live_loop():
     cfg["lab"]["live"]["host"] = ""
     with pytest.raises(CdprlError, match=r"lab\.live\.host: required"):
         LiveSettings.from_config(cfg)
+
+
+# ---- 3. strict inputs ----------------------------------------------------------------------------------
+LAB_ROBOT = "config/robots/ipanema2_lab.yaml"
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        ("mass: 35.0", "mass: 35.0\nmass: 3.5", r"line \d+: duplicate key 'mass'"),
+        ("mass: 35.0", "mass: 35.0\nmas: 3.5", r": mas: unknown key \(did you mean 'mass'\?\)"),
+        (
+            "radius: 0.035",
+            "radius: -0.035",
+            r": reality\.pulley\.radius: -0\.035 is less than the minimum of 0",
+        ),
+        (
+            "tension_sigma: 3.0",
+            "tension_sigma: -3.0",
+            r": reality\.sensor_noise\.tension_sigma: -3\.0 is less",
+        ),
+        ("mocap_sigma: 0.0001", "mocap_sigma: -0.0001", r": reality\.sensor_noise\.mocap_sigma: -0\.0001 is"),
+        (
+            "rel: [-0.0075,",
+            "rel: [1.5,",
+            r": reality\.drum_radius\.rel\[0\]: 1\.5 is greater than the maximum",
+        ),
+    ],
+)
+def test_robot_yaml_is_checked_against_its_schema(tmp_path, old, new, message):
+    from cdprl.robot import RobotConfigError, load_robot
+
+    text = open(LAB_ROBOT).read()
+    assert old in text
+    bad = tmp_path / "robot.yaml"
+    bad.write_text(text.replace(old, new, 1))
+    with pytest.raises(RobotConfigError, match=rf"^{bad}(: not valid YAML at)?.*{message}"):
+        load_robot(bad)
+
+
+def test_workflow_configfile_with_duplicate_keys_is_refused(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    dup = tmp_path / "dup.yaml"
+    dup.write_text("seeds: [0, 1, 2]\nseeds: [0]\n")
+    res = subprocess.run(
+        [
+            str(Path(sys.executable).parent / "snakemake"),
+            "-n",
+            "-q",
+            "--configfile",
+            "config/ci.yaml",
+            str(dup),
+        ],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=180,
+        stdin=subprocess.DEVNULL,
+    )
+    assert res.returncode != 0
+    assert f"cdprl: config error: {dup}: not valid YAML at line 2: duplicate key 'seeds'" in res.stderr
+
+
+def test_study_registry_with_duplicate_keys_is_refused(tmp_path):
+    from cdprl.study import load_registry
+
+    reg = tmp_path / "study.yaml"
+    reg.write_text("rows: []\nrows: []\n")
+    with pytest.raises(
+        CdprlError, match=r"study\.yaml: cannot read the study registry \(not valid YAML at line 2"
+    ):
+        load_registry(reg)

@@ -13,10 +13,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import jsonschema
 import numpy as np
-import yaml
 
-from cdprl.config import SAFE_LOADER
+from cdprl.config import ConfigError, read_yaml
 from cdprl.errors import CdprlError
 
 __all__ = ["Robot", "RobotConfigError", "load_robot", "robot_search_dirs"]
@@ -98,9 +98,9 @@ def load_robot(name_or_path: str | os.PathLike | dict[str, Any]) -> Robot:
         return _from_dict(copy.deepcopy(name_or_path), "<dict>")
     path = _resolve(name_or_path)
     try:
-        data = yaml.load(path.read_text(), Loader=SAFE_LOADER)
-    except yaml.YAMLError as exc:
-        raise RobotConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+        data = read_yaml(path)  # duplicate keys rejected
+    except ConfigError as exc:
+        raise RobotConfigError(str(exc)) from None
     if not isinstance(data, dict):
         raise RobotConfigError(f"{path}: top level must be a mapping")
     return _from_dict(data, str(path))
@@ -132,7 +132,96 @@ def _pos(data: dict, key: str, src: str, allow_zero: bool = False) -> float:
     return float(v)
 
 
+def _num(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False) -> dict[str, Any]:
+    out: dict[str, Any] = {"type": "number"}
+    if lo is not None:
+        out["exclusiveMinimum" if lo_open else "minimum"] = lo
+    if hi is not None:
+        out["maximum"] = hi
+    return out
+
+
+def _obj(props: dict[str, Any]) -> dict[str, Any]:
+    return {"type": "object", "additionalProperties": False, "properties": props}
+
+
+_GAP = {"enabled": {"type": "boolean"}}
+#: The robot file's closed schema: names and signs/ranges (shapes and cross-checks follow in _from_dict).
+ROBOT_SCHEMA: dict[str, Any] = _obj(
+    {
+        "name": {"type": "string", "minLength": 1},
+        "description": {"type": "string"},
+        "base_anchors": {"type": "array"},
+        "platform_anchors": {"type": "array"},
+        "mass": _num(0, lo_open=True),
+        "com": {"type": "array"},
+        "inertia": {"type": "array"},
+        "gravity": _num(0, lo_open=True),
+        "f_min": _num(0),
+        "f_max": _num(0, lo_open=True),
+        "home": {"type": "array"},
+        "workspace": _obj({"lower": {"type": "array"}, "upper": {"type": "array"}}),
+        "cable": _obj(
+            {
+                "stiffness": _num(0, lo_open=True),
+                "damping_ratio": _num(0),
+                "linear_density": _num(0),
+                "bending_stiffness": _num(0),
+            }
+        ),
+        "winch": _obj(
+            {
+                "drum_radius": _num(0, lo_open=True),
+                "reflected_mass": _num(0, lo_open=True),
+                "encoder_counts_per_rev": {"type": "integer", "minimum": 1},
+                "control_period": _num(0, lo_open=True),
+                "servo": _obj(
+                    {
+                        "position_gain": _num(0, lo_open=True),
+                        "velocity_gain": _num(0, lo_open=True),
+                        "integral_time": _num(0, lo_open=True),
+                    }
+                ),
+            }
+        ),
+        "reality": _obj(
+            {
+                "seed": {"type": "integer", "minimum": 0},
+                "stiffness": _obj({**_GAP, "scale": _num(0, 10, lo_open=True)}),
+                # a drum radius / encoder scale error beyond +-20 % is a wrong unit, not a calibration error
+                "drum_radius": _obj({**_GAP, "rel": {"type": "array", "items": _num(-0.2, 0.2)}}),
+                "anchors": _obj({**_GAP, "base_sigma": _num(0, 0.1), "platform_sigma": _num(0, 0.1)}),
+                "pulley": _obj({**_GAP, "radius": _num(0, 0.5)}),
+                "payload": _obj(
+                    {**_GAP, "rel": _num(-0.5, 1.0), "com_offset": {"type": "array", "items": _num(-1, 1)}}
+                ),
+                "servo_lag": _obj(_GAP),
+                "sensor_noise": _obj(
+                    {
+                        **_GAP,
+                        "tension_sigma": _num(0),
+                        "tension_bias_rel": _num(0, 0.5),
+                        "mocap_sigma": _num(0, 0.01),
+                    }
+                ),
+            }
+        ),
+    }
+)
+ROBOT_SCHEMA["required"] = ["name", "base_anchors", "platform_anchors", "mass", "com", "inertia"]
+
+
+def _check_schema(data: dict[str, Any], src: str) -> None:
+    """One-line :class:`RobotConfigError` naming the file and key of the first schema violation."""
+    from cdprl.config import _format_error, _sort_key
+
+    errs = sorted(jsonschema.Draft202012Validator(ROBOT_SCHEMA).iter_errors(data), key=_sort_key)
+    if errs:
+        raise RobotConfigError(f"{src}: {_format_error(errs[0])}")
+
+
 def _from_dict(data: dict[str, Any], src: str) -> Robot:
+    _check_schema(data, src)
     a = _arr(data, "base_anchors", (None, 3), src)
     m_cables = a.shape[0]
     b = _arr(data, "platform_anchors", (m_cables, 3), src)

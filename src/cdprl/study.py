@@ -25,8 +25,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-import yaml
-
+from cdprl.config import ConfigError, read_yaml
 from cdprl.errors import CdprlError
 from cdprl.figures.datafile import read_csv, write_csv
 from cdprl.io import write_text_atomic
@@ -61,9 +60,11 @@ _ROW_KEYS = ("id", "overlay", "change", "prediction", "end_ratio")
 
 def _outdir(overlay: Path) -> str:
     try:
-        doc = yaml.safe_load(overlay.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise CdprlError(f"{overlay}: cannot read the overlay ({' '.join(str(exc).split())})") from None
+        doc = read_yaml(overlay)  # duplicate keys rejected
+    except ConfigError as exc:
+        raise CdprlError(
+            f"{overlay}: cannot read the overlay ({str(exc).removeprefix(f'{overlay}: ')})"
+        ) from None
     if not isinstance(doc, dict) or not isinstance(doc.get("outdir"), str):
         raise CdprlError(f"{overlay}: an overlay of the study must set its own 'outdir'")
     return doc["outdir"]
@@ -73,9 +74,10 @@ def load_registry(path: str | os.PathLike, root: str | os.PathLike = ".") -> lis
     """The registry's rows, each with its overlay's ``outdir``; a bad entry names the file and the row."""
     path, root = Path(path), Path(root)
     try:
-        doc = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise CdprlError(f"{path}: cannot read the study registry ({' '.join(str(exc).split())})") from None
+        doc = read_yaml(path)  # duplicate keys rejected
+    except ConfigError as exc:
+        msg = str(exc).removeprefix(f"{path}: ")
+        raise CdprlError(f"{path}: cannot read the study registry ({msg})") from None
     rows = doc.get("rows") if isinstance(doc, dict) else None
     if not isinstance(rows, list) or not rows:
         raise CdprlError(f"{path}: needs a non-empty list 'rows'")

@@ -8,7 +8,7 @@ from glob import glob
 from pathlib import Path
 
 from cdprl.codedeps import closure
-from cdprl.config import ConfigError, load_config, locate_key, subset
+from cdprl.config import ConfigError, load_config, locate_key, read_yaml, subset
 from cdprl.figures import FIGURES
 from cdprl.trajectory import trajectory_names
 
@@ -25,6 +25,13 @@ def _config_files():
         for f in files
     ]
 
+
+# snakemake's own YAML reader keeps the last of duplicate keys: read every config file again strictly
+for _f in _config_files():
+    try:
+        read_yaml(_f)
+    except ConfigError as _exc:
+        sys.exit(f"cdprl: config error: {_exc}")
 
 try:
     _validated = load_config(dict(config), source="config")
