@@ -40,13 +40,13 @@ def test_command_starts_at_the_action_boundary_or_at_once(latch: str, first: int
         clock = LockstepClock(plc)
         with AdsPlcLink(plc.net_id, plc.ip, timeout_ms=1000) as link:
             clock.sleep(7 * DT)  # cycles 1..8 have run
-            link.write_compensation(np.array([1e-3, 0.0, 0.0]), seq=1)
+            link.write_compensation(np.array([2e-4, 0.0, 0.0]), seq=1)  # within the 0.3 mm step bound
             clock.sleep(60 * DT)
         comp = np.array(plant.comps)[:, 0]  # comp of cycle c at index c - 1
         i = np.arange(1, 21)
         np.testing.assert_array_equal(comp[: first - 1], 0.0)
-        np.testing.assert_allclose(comp[first - 1 : first + 19], 1e-3 * i / 20, rtol=0, atol=1e-18)
-        np.testing.assert_array_equal(comp[first + 19 :], 1e-3)
+        np.testing.assert_allclose(comp[first - 1 : first + 19], 2e-4 * i / 20, rtol=0, atol=1e-18)
+        np.testing.assert_array_equal(comp[first + 19 :], 2e-4)
     finally:
         plc.stop()
 
