@@ -246,3 +246,96 @@ def test_study_registry_with_duplicate_keys_is_refused(tmp_path):
         CdprlError, match=r"study\.yaml: cannot read the study registry \(not valid YAML at line 2"
     ):
         load_registry(reg)
+
+
+# ---- 4. per-episode fault isolation in the lab build ------------------------------------------------------
+@pytest.fixture(scope="module")
+def lab_cfg() -> dict:
+    cfg = load_config("config/ci.yaml")
+    cfg["collect"]["experiment"]["repeats"] = 1
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def recorded(lab_cfg, tmp_path_factory):
+    """Two emulated behaviour episodes (ci: exp_path_1 and exp_path_2, one repeat each)."""
+    from cdprl.lab.record import record_shard
+
+    root = tmp_path_factory.mktemp("lab") / "rec"
+    record_shard(lab_cfg, root, 0, 1, progress=False)
+    return root
+
+
+def _truncate(path, frac: float = 0.5) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * frac)])
+
+
+def _drop_channel(path) -> None:
+    """Remove the Scope channel GVL_CDPR.aRefPos[2] (its time and value columns)."""
+    lines = path.read_text().splitlines()
+    hdr = next(i for i, ln in enumerate(lines) if ln.startswith("SymbolName"))
+    j = lines[hdr].split("\t").index("GVL_CDPR.aRefPos[2]")
+    out = []
+    for ln in lines:
+        cells = ln.split("\t")
+        out.append("\t".join(cells[: j - 1] + cells[j + 1 :]) if len(cells) > j else ln)
+    path.write_text("\n".join(out) + "\n")
+
+
+def _break(kind: str, d, root) -> None:
+    from cdprl.lab.recordings import LOOP_FILE, MOCAP_FILE, PLC_FILE
+
+    if kind == "truncated scope":
+        _truncate(d / PLC_FILE)
+    elif kind == "missing channel":
+        _drop_channel(d / PLC_FILE)
+    elif kind == "missing vicon":
+        (d / MOCAP_FILE).unlink()
+    elif kind == "truncated loop log":
+        _truncate(d / LOOP_FILE, 0.3)
+    elif kind == "binary scope":
+        (d / PLC_FILE).write_bytes(bytes(range(256)) * 64)
+    elif kind == "binary vicon":
+        (d / MOCAP_FILE).write_bytes(bytes(range(256)) * 64)
+    elif kind == "unknown trajectory":
+        idx = root / "episodes.csv"
+        idx.write_text(idx.read_text().replace(f"{d.name},exp_path_1,", f"{d.name},exp_path_9,"))
+
+
+BROKEN = {
+    "truncated scope": r"plc_scope\.csv:\d+: ",
+    "missing channel": r"plc_scope\.csv: .*aRefPos",
+    "missing vicon": r": missing vicon\.csv",
+    "truncated loop log": r"policy_loop\.csv: ",
+    "binary scope": r"plc_scope\.csv: not a TwinCAT Scope CSV export \(binary data, not text\)",
+    "binary vicon": r"vicon\.csv: not a Vicon Nexus CSV export \(binary data, not text\)",
+    "unknown trajectory": r"trajectory 'exp_path_9' is not an experiment path of the config",
+}
+
+
+@pytest.mark.parametrize("kind", list(BROKEN))
+def test_one_broken_episode_is_a_report_row_and_the_rest_build(lab_cfg, recorded, tmp_path, kind):
+    import csv
+    import re
+    import shutil
+
+    from cdprl.dataset import read_dataset
+    from cdprl.lab.build import build_dataset
+
+    bad = tmp_path / "rec"
+    shutil.copytree(recorded, bad)
+    first = sorted(p for p in bad.iterdir() if p.is_dir())[0]
+    assert first.name.startswith("exp_path_1")
+    _break(kind, first, bad)
+    out, report = tmp_path / "ds.h5", tmp_path / "report.csv"
+    summary = build_dataset(lab_cfg, [bad], out, report)
+    assert summary["episodes"] == 2 and summary["matched"] == 1
+    rows = {r["episode"]: r for r in csv.DictReader(report.read_text().splitlines())}
+    assert rows[first.name]["ok"] == "0" and re.search(BROKEN[kind], rows[first.name]["reason"])
+    assert "\n" not in rows[first.name]["reason"] and "Traceback" not in rows[first.name]["reason"]
+    assert len(set(read_dataset(out).episode_ids)) == 1
+    lab_cfg = {**lab_cfg, "lab": {**lab_cfg["lab"], "min_good_fraction": 0.75}}
+    with pytest.raises(CdprlError, match=r"1 of 2 episodes good, below lab\.min_good_fraction 0\.75"):
+        build_dataset(lab_cfg, [bad], tmp_path / "ds2.h5", tmp_path / "r2.csv")
+    assert not (tmp_path / "ds2.h5").exists() and (tmp_path / "r2.csv").is_file()

@@ -156,7 +156,7 @@ def test_failed_match_is_reported_and_left_out(lab_cfg, recorded, tmp_path) -> N
     assert [r["episode"] for r in failed] == [a] and failed[0]["reason"]
 
 
-def test_broken_recordings_fail_with_one_line(lab_cfg, recorded, tmp_path) -> None:
+def test_broken_recordings_are_reported_with_one_line(lab_cfg, recorded, tmp_path) -> None:
     root, _, _ = recorded
     bad = tmp_path / "rec"
     shutil.copytree(root, bad)
@@ -167,11 +167,15 @@ def test_broken_recordings_fail_with_one_line(lab_cfg, recorded, tmp_path) -> No
     cells = lines[2].split(",")
     cells[lines[1].split(",").index("t_o")] = "x"
     log.write_text("\n".join([*lines[:2], ",".join(cells), *lines[3:]]) + "\n")
-    with pytest.raises(CdprlError, match=r"policy_loop.csv: line 3: column t_o: not a number"):
-        build_dataset(lab_cfg, [bad], tmp_path / "ds.h5", tmp_path / "r.csv")
+    summary = build_dataset(lab_cfg, [bad], tmp_path / "ds.h5", tmp_path / "r.csv")
+    rows = {r["episode"]: r for r in csv.DictReader((tmp_path / "r.csv").read_text().splitlines())}
+    assert summary["matched"] == 1 and rows[a]["ok"] == "0"
+    assert rows[a]["reason"].endswith("policy_loop.csv: line 3: column t_o: not a number")
     log.write_text(text.replace("t_c_ms", "tc", 1))
-    with pytest.raises(CdprlError, match=r"policy_loop.csv: policy-loop log lacks column\(s\) \['t_c_ms'\]"):
-        build_dataset(lab_cfg, [bad], tmp_path / "ds.h5", tmp_path / "r.csv")
+    build_dataset(lab_cfg, [bad], tmp_path / "ds.h5", tmp_path / "r.csv")
+    rows = {r["episode"]: r for r in csv.DictReader((tmp_path / "r.csv").read_text().splitlines())}
+    assert rows[a]["reason"].endswith("policy_loop.csv: policy-loop log lacks column(s) ['t_c_ms']")
+    (tmp_path / "ds.h5").unlink()
     (bad / "episodes.csv").unlink()
     with pytest.raises(CdprlError, match=r"no episodes\.csv"):
         episode_dirs(bad)

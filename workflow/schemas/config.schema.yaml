@@ -301,6 +301,12 @@ properties:
           search_after_ms: {type: number, minimum: 0, default: 300}
           window_s: {$ref: "#/$defs/pos_time", default: 1.0}
           max_cost_mm: {type: number, exclusiveMinimum: 0, default: 2.0}
+      min_good_fraction:
+        type: number
+        minimum: 0
+        maximum: 1
+        default: 0.5
+        description: the experiment dataset is built if at least this fraction of the episodes reads and matches
       rest_s: {type: number, minimum: 0, default: 1.0, description: "rest before and after each motion [s]"}
       scope_sample_ms: {type: number, exclusiveMinimum: 0, default: 10}
       timing_adjustment: {type: boolean, default: true, description: paper 3.2-3.3 action timing}

@@ -51,7 +51,13 @@ def _lines(path: Path) -> list[str]:
     try:
         return raw.decode("utf-8-sig").splitlines()
     except UnicodeDecodeError:
+        pass
+    try:
+        if b"\x00" in raw:
+            raise UnicodeDecodeError("cp1252", raw, 0, 1, "NUL byte")
         return raw.decode("cp1252").splitlines()
+    except UnicodeDecodeError:
+        raise CdprlError(f"{path}: not a Vicon Nexus CSV export (binary data, not text)") from None
 
 
 def _trim(fields: list[str]) -> list[str]:

@@ -229,7 +229,13 @@ def _decode(path: Path) -> str:
     try:
         return raw.decode("utf-8-sig")
     except UnicodeDecodeError:
+        pass
+    try:
+        if b"\x00" in raw:
+            raise UnicodeDecodeError("cp1252", raw, 0, 1, "NUL byte")
         return raw.decode("cp1252")  # Scope on a German Windows may write ANSI
+    except UnicodeDecodeError:
+        raise CdprlError(f"{path}: not a TwinCAT Scope CSV export (binary data, not text)") from None
 
 
 def _is_blank(fields: list[str]) -> bool:

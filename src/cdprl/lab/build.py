@@ -3,7 +3,10 @@
 Per episode folder (layout in :mod:`cdprl.lab.recordings`): the Scope log's reference position and the
 Vicon log are matched (:func:`cdprl.hardware.match.match_timelines`: onset c_1 at 0.15 mm, search
 [c_1 - 700 ms, c_1 + 300 ms], 1 s window); an episode whose match fails is listed in the report with the
-reason and left out. Transition k of an episode is (s_k, a_k, r_k, s_{k+1}) from the policy-loop log:
+reason and left out. So is an episode whose files are missing, truncated, corrupt or binary, or whose
+trajectory is not one of the config's experiment paths: each failure is one row of the report with its
+reason, and the rest build. Below ``lab.min_good_fraction`` good episodes the build fails (after writing
+the report). Transition k of an episode is (s_k, a_k, r_k, s_{k+1}) from the policy-loop log:
 s_k the state the policy saw, a_k the increment sent (in units of the action bound), and eq. (10) in mm,
 
     r_k = -||p(t_{k+1}) - p_ref(t_{k+1})|| - c ||act_k^exe||^2,
@@ -28,7 +31,15 @@ import numpy as np
 
 from cdprl.errors import CdprlError
 from cdprl.io import write_text_atomic
-from cdprl.lab.recordings import LOOP_FILE, MOCAP_FILE, PLC_FILE, LoopLog, episode_dirs, read_loop_log
+from cdprl.lab.recordings import (
+    LOOP_FILE,
+    MOCAP_FILE,
+    PLC_FILE,
+    LoopLog,
+    episode_dirs,
+    episode_files,
+    read_loop_log,
+)
 from cdprl.rollout import Episode, reward_mm
 
 __all__ = ["REPORT_COLUMNS", "build_dataset", "episode_from_logs", "match_config", "read_matched", "vicon_at"]
@@ -123,6 +134,12 @@ def episode_from_logs(plc, mocap, loop: LoopLog, match, dt_plc: float, bound: fl
     )
 
 
+def _failure(exc: BaseException) -> str:
+    """One-line reason for a failed episode (the message of an expected error, else type and message)."""
+    text = " ".join(str(exc).split())
+    return text if isinstance(exc, CdprlError) else f"{type(exc).__name__}: {text}"
+
+
 def build_dataset(
     cfg: dict[str, Any], roots: list[str | os.PathLike], out: str | os.PathLike, report: str | os.PathLike
 ) -> dict[str, Any]:
@@ -137,22 +154,33 @@ def build_dataset(
     mcfg = match_config(cfg)
     episodes, rows = [], []
     found = sorted(
-        (traj, rep, folder, str(root)) for root in roots for folder, traj, rep in episode_dirs(root)
+        (traj, rep, folder, str(root))
+        for root in roots
+        for folder, traj, rep in episode_dirs(root, check_files=False)
     )
+    known = [p["name"] for p in cfg["trajectories"]["experiment"]["paths"]]
     folders = [f for _, _, f, _ in found]
     if len(set(folders)) != len(folders):
         raise CdprlError(f"lab dataset: an episode folder name occurs twice in {list(map(str, roots))}")
     for traj, rep, folder, root in found:  # canonical order: the dataset does not depend on sharding
         d = Path(root) / folder
         row = {"root": str(root), "episode": folder, "trajectory": traj, "repeat": rep}
-        plc, mocap, res = read_matched(d, mcfg)
-        loop = read_loop_log(d / LOOP_FILE)
+        try:  # one broken episode is a report row, never the end of the build
+            if traj not in known:
+                raise CdprlError(f"{d}: trajectory {traj!r} is not an experiment path of the config {known}")
+            episode_files(d)
+            plc, mocap, res = read_matched(d, mcfg)
+            loop = read_loop_log(d / LOOP_FILE)
+        except (CdprlError, OSError, ValueError, KeyError, IndexError) as exc:
+            row.update(ok=0, offset_ms="", cost_mm="", transitions=0, reason=_failure(exc))
+            rows.append(row)
+            continue
         row.update(offset_ms=res.offset_s * 1e3, cost_mm=res.cost_mm)
         if res.ok:
             try:
                 ep = episode_from_logs(plc, mocap, loop, res, dt, bound, c)
-            except CdprlError as exc:
-                row.update(ok=0, transitions=0, reason=str(exc))
+            except (CdprlError, ValueError, IndexError) as exc:
+                row.update(ok=0, transitions=0, reason=_failure(exc))
             else:
                 episodes.append(ep)
                 row.update(ok=1, transitions=ep.actions_m.shape[0], reason="")
@@ -162,6 +190,12 @@ def build_dataset(
     _write_report(report, rows)
     if not episodes:
         raise CdprlError(f"lab dataset: no episode matched (see {report})")
+    need = float(cfg["lab"]["min_good_fraction"])
+    if len(episodes) < need * len(rows):
+        raise CdprlError(
+            f"lab dataset: {len(episodes)} of {len(rows)} episodes good, below lab.min_good_fraction "
+            f"{need:g} (reasons in {report})"
+        )
     arrays, infos = episodes_to_arrays(episodes, bound)
     scale, shift = PRESETS["experiment"]["reward_transform"]
     arrays["rewards"] = (scale * arrays["rewards"] + shift).astype(np.float32)
@@ -169,7 +203,8 @@ def build_dataset(
         "config": {
             "collect": {"experiment": cfg["collect"]["experiment"], "seed": cfg["collect"]["seed"]},
             "mdp": cfg["mdp"],
-            "lab": cfg["lab"],
+            # the threshold decides whether the dataset is written, not what is in it
+            "lab": {k: v for k, v in cfg["lab"].items() if k != "min_good_fraction"},
             "lab_robot": cfg["lab_robot"],
             "kind": "experiment",
             "episodes": [r["episode"] for r in rows if r["ok"]],

@@ -117,6 +117,8 @@ def read_loop_log(path: str | os.PathLike) -> LoopLog:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise CdprlError(f"{p}: cannot read the policy-loop log ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise CdprlError(f"{p}: not a policy-loop log (binary data, not UTF-8 text)") from None
     numbered = [(n, ln) for n, ln in enumerate(text.splitlines(), 1) if ln and not ln.startswith("#")]
     if not numbered:
         raise CdprlError(f"{p}: empty policy-loop log")
@@ -170,23 +172,33 @@ def write_episode_index(root: str | os.PathLike, rows: list[tuple[str, str, int]
     write_text_atomic(Path(root) / INDEX_FILE, buf.getvalue())
 
 
-def episode_dirs(root: str | os.PathLike) -> list[tuple[str, str, int]]:
-    """(episode folder, trajectory, repeat) from ``root/episodes.csv``, each folder checked for its files."""
+def episode_files(folder: str | os.PathLike) -> None:
+    """Raise :class:`CdprlError` naming the first of the three episode files missing in ``folder``."""
+    d = Path(folder)
+    for f in (PLC_FILE, MOCAP_FILE, LOOP_FILE):
+        if not (d / f).is_file():
+            raise CdprlError(f"{d}: missing {f}")
+
+
+def episode_dirs(root: str | os.PathLike, check_files: bool = True) -> list[tuple[str, str, int]]:
+    """(episode folder, trajectory, repeat) from ``root/episodes.csv``; with ``check_files`` each folder is
+    checked for its three files (the dataset build checks them per episode instead)."""
     r = Path(root)
     idx = r / INDEX_FILE
     if not idx.is_file():
         raise CdprlError(f"{r}: no {INDEX_FILE} (lab recording folder layout: see cdprl.lab.recordings)")
-    rows = list(csv.reader(idx.read_text(encoding="utf-8").splitlines()))
+    try:
+        rows = list(csv.reader(idx.read_text(encoding="utf-8").splitlines()))
+    except UnicodeDecodeError:
+        raise CdprlError(f"{idx}: not an episode index (binary data, not UTF-8 text)") from None
     if not rows or rows[0][:3] != ["episode", "trajectory", "repeat"]:
         raise CdprlError(f"{idx}: header must be 'episode,trajectory,repeat'")
     out = []
     for n, row in enumerate(rows[1:], 2):
         if len(row) < 3 or not row[2].strip().lstrip("-").isdigit():
             raise CdprlError(f"{idx}: line {n}: expected episode,trajectory,repeat")
-        d = r / row[0]
-        for f in (PLC_FILE, MOCAP_FILE, LOOP_FILE):
-            if not (d / f).is_file():
-                raise CdprlError(f"{d}: missing {f}")
+        if check_files:
+            episode_files(r / row[0])
         out.append((row[0], row[1], int(row[2])))
     if not out:
         raise CdprlError(f"{idx}: no episodes")
