@@ -22,7 +22,7 @@ rule collect_shard:
         shards=lambda wc: config["collect"][wc.kind]["shards"],
     shell:
         "cdprl collect --config {params.cfg:q} --kind {wildcards.kind} --shard {wildcards.shard} "
-        "--shards {params.shards} --out {output} > {log} 2>&1"
+        "--shards {params.shards} --out {output:q} > {log:q} 2>&1"
 
 
 rule sim_dataset:
@@ -40,4 +40,4 @@ rule sim_dataset:
     conda:
         CONDA_ENV
     shell:
-        "cdprl collect --finalise {input.shards} --transform unit --out {output} > {log} 2>&1"
+        "cdprl collect --finalise {input.shards:q} --transform unit --out {output:q} > {log:q} 2>&1"

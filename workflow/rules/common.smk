@@ -205,8 +205,8 @@ def lab_eval_policy(controller, seed):
 
 def lab_eval_arg(controller, files):
     if controller == "drl":
-        return f"--policy {os.path.dirname(files[0])}"
-    return f"--dataset {files[0]}" if controller == "calibrated" else ""
+        return f"--policy {shlex.quote(os.path.dirname(files[0]))}"
+    return f"--dataset {shlex.quote(files[0])}" if controller == "calibrated" else ""
 
 
 def lab_eval_files(name="metrics.json"):

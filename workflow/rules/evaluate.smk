@@ -23,7 +23,7 @@ rule eval_baseline:
         cfg=cfg_json("robot", "plant", "mdp", "collect", "trajectories", "evaluate"),
     shell:
         "cdprl evaluate --config {params.cfg:q} --controller {wildcards.controller} "
-        "--out {output.metrics} --series {output.series} --prov {output.prov} > {log} 2>&1"
+        "--out {output.metrics:q} --series {output.series:q} --prov {output.prov:q} > {log:q} 2>&1"
 
 
 rule eval_policy:
@@ -49,6 +49,6 @@ rule eval_policy:
         cfg=cfg_json("robot", "plant", "mdp", "collect", "trajectories", "evaluate"),
         policy_dir=lambda wc, input: os.path.dirname(input.policy),
     shell:
-        "cdprl evaluate --config {params.cfg:q} --controller drl --policy {params.policy_dir} "
-        "--label {wildcards.policy} --seed {wildcards.seed} --out {output.metrics} "
-        "--series {output.series} --prov {output.prov} > {log} 2>&1"
+        "cdprl evaluate --config {params.cfg:q} --controller drl --policy {params.policy_dir:q} "
+        "--label {wildcards.policy} --seed {wildcards.seed} --out {output.metrics:q} "
+        "--series {output.series:q} --prov {output.prov:q} > {log:q} 2>&1"

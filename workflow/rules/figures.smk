@@ -29,8 +29,8 @@ rule fig8_policies:
         dpi=config["figures"]["dpi"],
         out=lambda wc, output: output.png[: -len(".png")],
     shell:
-        "cdprl figures {wildcards.fig8} --inputs {input.series} --data {output.data} --out {params.out}"
-        " --dpi {params.dpi} --prov {output.prov} > {log} 2>&1"
+        "cdprl figures {wildcards.fig8} --inputs {input.series:q} --data {output.data:q} --out {params.out:q}"
+        " --dpi {params.dpi} --prov {output.prov:q} > {log:q} 2>&1"
 
 
 rule fig9_returns:
@@ -56,8 +56,8 @@ rule fig9_returns:
         dpi=config["figures"]["dpi"],
         out=lambda wc, output: output.png[: -len(".png")],
     shell:
-        "cdprl figures fig9_returns --inputs {input.logs} --data {output.data} --out {params.out}"
-        " --dpi {params.dpi} --prov {output.prov} > {log} 2>&1"
+        "cdprl figures fig9_returns --inputs {input.logs:q} --data {output.data:q} --out {params.out:q}"
+        " --dpi {params.dpi} --prov {output.prov:q} > {log:q} 2>&1"
 
 
 rule fig_lab:
@@ -85,8 +85,8 @@ rule fig_lab:
         dpi=config["figures"]["dpi"],
         out=lambda wc, output: output.png[: -len(".png")],
     shell:
-        "cdprl figures {wildcards.labfig} --inputs {input.inputs} --data {output.data} --out {params.out}"
-        " --dpi {params.dpi} --prov {output.prov} > {log} 2>&1"
+        "cdprl figures {wildcards.labfig} --inputs {input.inputs:q} --data {output.data:q} --out {params.out:q}"
+        " --dpi {params.dpi} --prov {output.prov:q} > {log:q} 2>&1"
 
 
 rule lab_table:
@@ -109,7 +109,7 @@ rule lab_table:
     params:
         outdir=lambda wc, output: os.path.dirname(output.csv),
     shell:
-        "cdprl figures tables --lab-metrics {input.lab_metrics} --outdir {params.outdir} > {log} 2>&1"
+        "cdprl figures tables --lab-metrics {input.lab_metrics:q} --outdir {params.outdir:q} > {log:q} 2>&1"
 
 
 rule tables:
@@ -149,10 +149,10 @@ rule tables:
         context=summary_context(),
         outdir=lambda wc, output: os.path.dirname(output.results),
     shell:
-        "cdprl figures tables --eval {input.evals} --sidecars {input.sidecars} --outdir {params.outdir}"
-        " --lab-metrics {input.lab_metrics} --lab-logs {input.lab_logs}"
-        " --summary {output.summary} --close-frac {params.close_frac} --context {params.context:q}"
-        " --prov {output.prov} > {log} 2>&1"
+        "cdprl figures tables --eval {input.evals:q} --sidecars {input.sidecars:q} --outdir {params.outdir:q}"
+        " --lab-metrics {input.lab_metrics:q} --lab-logs {input.lab_logs:q}"
+        " --summary {output.summary:q} --close-frac {params.close_frac} --context {params.context:q}"
+        " --prov {output.prov:q} > {log:q} 2>&1"
 
 
 rule runs_index:
@@ -172,7 +172,7 @@ rule runs_index:
     params:
         outdir=lambda wc, output: os.path.dirname(output.runs),
     shell:
-        "cdprl runs index --outdir {params.outdir} --out {output.runs} > {log} 2>&1"
+        "cdprl runs index --outdir {params.outdir:q} --out {output.runs:q} > {log:q} 2>&1"
 
 
 rule design_ablations:
@@ -200,5 +200,5 @@ rule design_ablations:
         outdir=lambda wc, output: os.path.dirname(output.csv),
         fig=lambda wc, output: output.fig.removesuffix(".png"),
     shell:
-        "cdprl study --registry {input.registry} --outdir {params.outdir:q} --figure {params.fig:q}"
+        "cdprl study --registry {input.registry:q} --outdir {params.outdir:q} --figure {params.fig:q}"
         " > {log:q} 2>&1"

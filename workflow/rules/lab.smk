@@ -26,8 +26,8 @@ rule lab_record:
             "--set-timing-adjustment false" if wc.recset == "recordings_noadj" else ""
         ),
     shell:
-        "cdprl lab record --config {params.cfg:q} --out {output} --shard {wildcards.shard} "
-        "--shards {params.shards} {params.adjust} --no-progress > {log} 2>&1"
+        "cdprl lab record --config {params.cfg:q} --out {output:q} --shard {wildcards.shard} "
+        "--shards {params.shards} {params.adjust} --no-progress > {log:q} 2>&1"
 
 
 rule lab_dataset:
@@ -46,8 +46,8 @@ rule lab_dataset:
     params:
         cfg=lab_cfg_json("recordings"),
     shell:
-        "cdprl lab dataset --config {params.cfg:q} --recordings {input.recordings} "
-        "--out {output.dataset} --report {output.report} > {log} 2>&1"
+        "cdprl lab dataset --config {params.cfg:q} --recordings {input.recordings:q} "
+        "--out {output.dataset:q} --report {output.report:q} > {log:q} 2>&1"
 
 
 rule train_experiment:
@@ -72,9 +72,9 @@ rule train_experiment:
         sets=lambda wc: iql_sets("experiment", int(wc.seed)),
         outdir=lambda wc, output: os.path.dirname(output.policy),
     shell:
-        "rm -rf {params.outdir}/checkpoint.json {params.outdir}/checkpoints && "
-        "cdprl train --dataset {input.dataset} --preset experiment --out {params.outdir} {params.sets} "
-        "--no-progress > {log} 2>&1"
+        "rm -rf {params.outdir:q}/checkpoint.json {params.outdir:q}/checkpoints && "
+        "cdprl train --dataset {input.dataset:q} --preset experiment --out {params.outdir:q} {params.sets} "
+        "--no-progress > {log:q} 2>&1"
 
 
 rule lab_evaluate:
@@ -100,4 +100,4 @@ rule lab_evaluate:
         outdir=lambda wc, output: os.path.dirname(output.metrics),
     shell:
         "cdprl lab evaluate --config {params.cfg:q} --controller {wildcards.controller} {params.policy} "
-        "--seed {wildcards.seed} --out {params.outdir} > {log} 2>&1"
+        "--seed {wildcards.seed} --out {params.outdir:q} > {log:q} 2>&1"

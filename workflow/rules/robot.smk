@@ -22,7 +22,7 @@ rule robot:
         outdir=lambda wc, output: os.path.dirname(output.feasibility),
         figdir=lambda wc, output: os.path.dirname(output.fig2_data),
     shell:
-        "cdprl robot --config {params.cfg:q} --out {params.outdir} --figdir {params.figdir} > {log} 2>&1"
+        "cdprl robot --config {params.cfg:q} --out {params.outdir:q} --figdir {params.figdir:q} > {log:q} 2>&1"
 
 
 rule fig2_robot:
@@ -47,8 +47,8 @@ rule fig2_robot:
         dpi=config["figures"]["dpi"],
         out=lambda wc, output: output.png[: -len(".png")],
     shell:
-        "python -m cdprl.figures fig2_robot --data {input.data} --out {params.out} --dpi {params.dpi}"
-        " --prov {output.prov} > {log} 2>&1"
+        "python -m cdprl.figures fig2_robot --data {input.data:q} --out {params.out:q} --dpi {params.dpi}"
+        " --prov {output.prov:q} > {log:q} 2>&1"
 
 
 rule fig7_trajectories:
@@ -73,5 +73,5 @@ rule fig7_trajectories:
         dpi=config["figures"]["dpi"],
         out=lambda wc, output: output.png[: -len(".png")],
     shell:
-        "python -m cdprl.figures fig7_trajectories --data {input.data} --out {params.out}"
-        " --dpi {params.dpi} --prov {output.prov} > {log} 2>&1"
+        "python -m cdprl.figures fig7_trajectories --data {input.data:q} --out {params.out:q}"
+        " --dpi {params.dpi} --prov {output.prov:q} > {log:q} 2>&1"

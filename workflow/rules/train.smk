@@ -24,6 +24,6 @@ rule train_sim:
         sets=lambda wc: iql_sets("sim", int(wc.seed)),
         outdir=lambda wc, output: os.path.dirname(output.policy),
     shell:
-        "rm -rf {params.outdir}/checkpoint.json {params.outdir}/checkpoints && "
-        "cdprl train --dataset {input.dataset} --preset sim --out {params.outdir} {params.sets} "
-        "--no-progress > {log} 2>&1"
+        "rm -rf {params.outdir:q}/checkpoint.json {params.outdir:q}/checkpoints && "
+        "cdprl train --dataset {input.dataset:q} --preset sim --out {params.outdir:q} {params.sets} "
+        "--no-progress > {log:q} 2>&1"
