@@ -339,3 +339,53 @@ def test_one_broken_episode_is_a_report_row_and_the_rest_build(lab_cfg, recorded
     with pytest.raises(CdprlError, match=r"1 of 2 episodes good, below lab\.min_good_fraction 0\.75"):
         build_dataset(lab_cfg, [bad], tmp_path / "ds2.h5", tmp_path / "r2.csv")
     assert not (tmp_path / "ds2.h5").exists() and (tmp_path / "r2.csv").is_file()
+
+
+# ---- 5. files ---------------------------------------------------------------------------------------------
+def test_atomically_written_files_get_the_umask_mode(tmp_path):
+    import os
+
+    from cdprl.io import write_json_atomic, write_text_atomic
+
+    old = os.umask(0o022)
+    try:
+        write_text_atomic(tmp_path / "a.txt", "x\n")
+        write_json_atomic(tmp_path / "b.json", {"a": 1})
+    finally:
+        os.umask(old)
+    assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o644  # was 0600 (mkstemp)
+    assert (tmp_path / "b.json").stat().st_mode & 0o777 == 0o644
+
+
+def test_shell_rules_quote_every_path(tmp_path):
+    import shlex
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "with space" / "out"
+    over = tmp_path / "over.yaml"
+    over.write_text(f"outdir: '{out}'\n")
+    res = subprocess.run(
+        [
+            str(Path(sys.executable).parent / "snakemake"),
+            "-n",
+            "-p",
+            "--configfile",
+            "config/ci.yaml",
+            str(over),
+        ],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=180,
+        stdin=subprocess.DEVNULL,
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    cmds = [ln for ln in res.stdout.splitlines() if " > " in ln and str(tmp_path) in ln]
+    assert len(cmds) > 20
+    stray = str(tmp_path / "with")
+    for cmd in cmds:  # an unquoted path splits at the space into ".../with" and "space/out/..."
+        tokens = shlex.split(cmd.replace("set -euo pipefail;", ""))
+        assert stray not in tokens and not any(t.startswith("space/") for t in tokens), cmd
