@@ -40,13 +40,13 @@ def test_command_starts_at_the_action_boundary_or_at_once(latch: str, first: int
         clock = LockstepClock(plc)
         with AdsPlcLink(plc.net_id, plc.ip, timeout_ms=1000) as link:
             clock.sleep(7 * DT)  # cycles 1..8 have run
-            link.write_compensation(np.array([1e-3, 0.0, 0.0]), seq=1)
+            link.write_compensation(np.array([2e-4, 0.0, 0.0]), seq=1)  # within the 0.3 mm step bound
             clock.sleep(60 * DT)
         comp = np.array(plant.comps)[:, 0]  # comp of cycle c at index c - 1
         i = np.arange(1, 21)
         np.testing.assert_array_equal(comp[: first - 1], 0.0)
-        np.testing.assert_allclose(comp[first - 1 : first + 19], 1e-3 * i / 20, rtol=0, atol=1e-18)
-        np.testing.assert_array_equal(comp[first + 19 :], 1e-3)
+        np.testing.assert_allclose(comp[first - 1 : first + 19], 2e-4 * i / 20, rtol=0, atol=1e-18)
+        np.testing.assert_array_equal(comp[first + 19 :], 2e-4)
     finally:
         plc.stop()
 
@@ -163,7 +163,7 @@ def test_failed_match_is_reported_and_left_out(lab_cfg, recorded, tmp_path) -> N
     assert [r["episode"] for r in failed] == [a] and failed[0]["reason"]
 
 
-def test_broken_recordings_fail_with_one_line(lab_cfg, recorded, tmp_path) -> None:
+def test_broken_recordings_are_reported_with_one_line(lab_cfg, recorded, tmp_path) -> None:
     root, _, _ = recorded
     bad = tmp_path / "rec"
     shutil.copytree(root, bad)
@@ -174,11 +174,15 @@ def test_broken_recordings_fail_with_one_line(lab_cfg, recorded, tmp_path) -> No
     cells = lines[2].split(",")
     cells[lines[1].split(",").index("t_o")] = "x"
     log.write_text("\n".join([*lines[:2], ",".join(cells), *lines[3:]]) + "\n")
-    with pytest.raises(CdprlError, match=r"policy_loop.csv: line 3: column t_o: not a number"):
-        build_dataset(lab_cfg, [bad], tmp_path / "ds.h5", tmp_path / "r.csv")
+    summary = build_dataset(lab_cfg, [bad], tmp_path / "ds.h5", tmp_path / "r.csv")
+    rows = {r["episode"]: r for r in csv.DictReader((tmp_path / "r.csv").read_text().splitlines())}
+    assert summary["matched"] == 1 and rows[a]["ok"] == "0"
+    assert rows[a]["reason"].endswith("policy_loop.csv: line 3: column t_o: not a number")
     log.write_text(text.replace("t_c_ms", "tc", 1))
-    with pytest.raises(CdprlError, match=r"policy_loop.csv: policy-loop log lacks column\(s\) \['t_c_ms'\]"):
-        build_dataset(lab_cfg, [bad], tmp_path / "ds.h5", tmp_path / "r.csv")
+    build_dataset(lab_cfg, [bad], tmp_path / "ds.h5", tmp_path / "r.csv")
+    rows = {r["episode"]: r for r in csv.DictReader((tmp_path / "r.csv").read_text().splitlines())}
+    assert rows[a]["reason"].endswith("policy_loop.csv: policy-loop log lacks column(s) ['t_c_ms']")
+    (tmp_path / "ds.h5").unlink()
     (bad / "episodes.csv").unlink()
     with pytest.raises(CdprlError, match=r"no episodes\.csv"):
         episode_dirs(bad)

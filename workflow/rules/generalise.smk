@@ -21,7 +21,7 @@ rule generalise_check:
     params:
         cfg=lambda wc: gen_cfg_json(wc.branch),
     shell:
-        "cdprl generalise check --config {params.cfg:q} --out {output} > {log} 2>&1"
+        "cdprl generalise check --config {params.cfg:q} --out {output:q} > {log:q} 2>&1"
 
 
 rule generalise_lab:
@@ -46,8 +46,8 @@ rule generalise_lab:
         args=gen_lab_args,
     shell:
         "cdprl generalise run --config {params.cfg:q} --branch lab --controller {wildcards.controller} "
-        "{params.args} --seed {wildcards.seed} --trajectories {input.trajectories} --out {output} "
-        "> {log} 2>&1"
+        "{params.args} --seed {wildcards.seed} --trajectories {input.trajectories:q} --out {output:q} "
+        "> {log:q} 2>&1"
 
 
 rule generalise_sim_baseline:
@@ -71,7 +71,7 @@ rule generalise_sim_baseline:
         cfg=gen_cfg_json("sim"),
     shell:
         "cdprl generalise run --config {params.cfg:q} --branch sim --controller {wildcards.controller} "
-        "--seed {wildcards.seed} --trajectories {input.trajectories} --out {output} > {log} 2>&1"
+        "--seed {wildcards.seed} --trajectories {input.trajectories:q} --out {output:q} > {log:q} 2>&1"
 
 
 rule generalise_sim_policy:
@@ -97,8 +97,8 @@ rule generalise_sim_policy:
         policy_dir=lambda wc, input: os.path.dirname(input.policy),
     shell:
         "cdprl generalise run --config {params.cfg:q} --branch sim --controller drl "
-        "--policy {params.policy_dir} --policy-name {wildcards.policy} --seed {wildcards.seed} "
-        "--trajectories {input.trajectories} --out {output} > {log} 2>&1"
+        "--policy {params.policy_dir:q} --policy-name {wildcards.policy} --seed {wildcards.seed} "
+        "--trajectories {input.trajectories:q} --out {output:q} > {log:q} 2>&1"
 
 
 rule generalise_table:
@@ -119,7 +119,7 @@ rule generalise_table:
     conda:
         CONDA_ENV
     shell:
-        "cdprl generalise table --inputs {input.runs} --csv {output.csv} --md {output.md} > {log} 2>&1"
+        "cdprl generalise table --inputs {input.runs:q} --csv {output.csv:q} --md {output.md:q} > {log:q} 2>&1"
 
 
 rule fig_generalisation:
@@ -145,5 +145,5 @@ rule fig_generalisation:
         dpi=config["figures"]["dpi"],
         out=lambda wc, output: output.png[: -len(".png")],
     shell:
-        "cdprl figures fig_generalisation --inputs {input.table} --data {output.data} --out {params.out}"
-        " --dpi {params.dpi} --prov {output.prov} > {log} 2>&1"
+        "cdprl figures fig_generalisation --inputs {input.table:q} --data {output.data:q} --out {params.out:q}"
+        " --dpi {params.dpi} --prov {output.prov:q} > {log:q} 2>&1"
