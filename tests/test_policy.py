@@ -81,6 +81,27 @@ def test_checks_shapes_and_hash(trained):
         load_policy(d)
 
 
+def test_without_log_std(trained, tmp_path):
+    """has_log_std false (a deterministic actor): no log_std tensor written or expected; same actions."""
+    _, d, obs = trained
+    pol = load_policy(d)
+    assert "has_log_std" not in pol.meta["architecture"] and pol.log_std.shape == (3,)  # older files
+    sd = {f"net.{k}": v for k, v in pol.module.state_dict().items() if k.startswith("layers")}
+    meta = _meta()
+    meta["architecture"]["has_log_std"] = False
+    save_policy(tmp_path / "det", sd, pol.module.obs_mean, pol.module.obs_std, meta)
+    det = load_policy(tmp_path / "det")
+    assert (
+        det.log_std is None
+        and "log_std" not in json.loads((tmp_path / "det/policy.json").read_text())["tensors"]
+    )
+    np.testing.assert_array_equal(det.act(obs), pol.act(obs))
+    with pytest.raises(CdprlError, match="do not match the architecture"):  # a log_std it does not declare
+        save_policy(
+            tmp_path / "bad", {**sd, "log_std": pol.log_std}, pol.module.obs_mean, pol.module.obs_std, meta
+        )
+
+
 def test_onnx_parity(trained, tmp_path):
     import onnxruntime as ort
 

@@ -8,6 +8,8 @@ The deployed function is the Gaussian policy's mean (paper §3.4: evaluation use
 
 ``cols`` (sidecar ``architecture.input_columns``; all when absent) are the observation features the policy
 reads (IQLConfig.actor_exclude_obs); callers always pass the whole observation (``obs_dim`` values).
+``architecture.has_log_std`` (default true) says whether the weights carry the state-independent ``log_std``
+of a Gaussian policy; a deterministic actor, or one whose std depends on the state, has none.
 """
 
 from __future__ import annotations
@@ -65,11 +67,21 @@ def expected_shapes(arch: dict[str, Any]) -> dict[str, list[int]]:
     """Tensor name → shape implied by the sidecar's architecture."""
     n_in = len(input_columns(arch))
     sizes = [n_in, *(int(h) for h in arch["hidden"]), int(arch["act_dim"])]
-    shapes = {"obs_mean": [sizes[0]], "obs_std": [sizes[0]], "log_std": [sizes[-1]]}
+    shapes = {"obs_mean": [sizes[0]], "obs_std": [sizes[0]]}
+    if has_log_std(arch):
+        shapes["log_std"] = [sizes[-1]]
     for i, (a, b) in enumerate(itertools.pairwise(sizes)):
         shapes[f"layers.{i}.weight"] = [b, a]
         shapes[f"layers.{i}.bias"] = [b]
     return shapes
+
+
+def has_log_std(arch: dict[str, Any]) -> bool:
+    """Whether the weights hold a state-independent ``log_std`` (sidecar ``has_log_std``, default true)."""
+    flag = arch.get("has_log_std", True)
+    if not isinstance(flag, bool):
+        raise CdprlError(f"policy: has_log_std must be true or false, got {flag!r}")
+    return flag
 
 
 def input_columns(arch: dict[str, Any]) -> list[int]:
@@ -90,7 +102,7 @@ class Policy:
 
     module: DeterministicActor
     meta: dict[str, Any]
-    log_std: Tensor
+    log_std: Tensor | None  # None for a policy without a state-independent log-std (has_log_std false)
 
     @property
     def obs_dim(self) -> int:
@@ -127,7 +139,8 @@ def save_policy(
     obs_std: Tensor,
     meta: dict[str, Any],
 ) -> Path:
-    """Write policy.safetensors + policy.json; ``actor_state``: GaussianPolicy state dict (net.*, log_std).
+    """Write policy.safetensors + policy.json; ``actor_state``: GaussianPolicy state dict (net.*, log_std;
+    no log_std when ``architecture.has_log_std`` is false).
 
     ``meta`` must hold ``architecture`` {obs_dim, act_dim, hidden, ...} and ``action_scale_m``; any other
     keys (config, dataset hash, reward transforms, normalisation settings) are copied into the sidecar.
@@ -196,6 +209,7 @@ def load_policy(path: str | os.PathLike) -> Policy:
     arch = meta["architecture"]
     try:
         cols = input_columns(arch)
+        has_log_std(arch)
     except CdprlError as exc:
         raise CdprlError(f"{side}: {exc}") from None
     shapes = expected_shapes(arch)
@@ -212,7 +226,7 @@ def load_policy(path: str | os.PathLike) -> Policy:
     module = DeterministicActor(int(arch["obs_dim"]), int(arch["act_dim"]), tuple(arch["hidden"]), cols)
     module.load_state_dict({k: v for k, v in tensors.items() if k != "log_std"})
     module.eval()
-    return Policy(module=module, meta=meta, log_std=tensors["log_std"])
+    return Policy(module=module, meta=meta, log_std=tensors.get("log_std"))
 
 
 # ----------------------------------------------------------------------------------------------- export
