@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "collect": ("cdprl.commands.collect", "behaviour-policy rollouts -> offline-RL dataset shard (HDF5)"),
     "merge": ("cdprl.commands.merge", "merge dataset shards into one dataset"),
     "train": ("cdprl.commands.train", "train an IQL policy on a dataset"),
+    "train-d3rlpy": ("cdprl.commands.train_d3rlpy", "train d3rlpy's IQL, TD3+BC or CQL on a dataset"),
     "evaluate": ("cdprl.commands.evaluate", "evaluate controllers and policies on validation trajectories"),
     "figures": ("cdprl.commands.figures", "draw a figure or table from its data file"),
     "lab": ("cdprl.commands.lab", "hardware stage: record | match | dataset | evaluate"),
