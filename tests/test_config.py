@@ -163,3 +163,18 @@ def test_locate_key_names_the_overriding_file(tmp_path):
     assert locate_key([a, b], ("collect", "linear", "eta")) == str(a)
     assert locate_key([a, b], ("collect", "linear", "repets")) == str(b)
     assert locate_key([a, b], ("plant",)) is None
+
+
+def test_experiment_learner_key(ci_raw, tmp_path):
+    """iql.experiment.learner: default cdprl, one of four, experiment only; the h3 overlays set it."""
+    assert load_config(ROOT / "config" / "ci.yaml")["iql"]["experiment"]["learner"] == "cdprl"
+    cfg = copy.deepcopy(ci_raw)
+    cfg["iql"]["experiment"]["learner"] = "d3rlpy_sac"
+    assert "iql.experiment.learner: 'd3rlpy_sac' is not one of" in _fails(cfg, tmp_path)
+    cfg = copy.deepcopy(ci_raw)
+    cfg["iql"].setdefault("sim", {})["learner"] = "d3rlpy_iql"
+    assert "iql.sim.learner: unknown key" in _fails(cfg, tmp_path)
+    for algo in ("iql", "td3bc", "cql"):
+        overlay = read_yaml(ROOT / "config" / "ablations" / f"h3_d3rlpy_{algo}.yaml")
+        assert overlay["iql"]["experiment"]["learner"] == f"d3rlpy_{algo}"
+        assert overlay["seeds"] == [0, 1, 2, 3, 4] and overlay["outdir"].endswith(f"h3_d3rlpy_{algo}")

@@ -8,6 +8,7 @@ from glob import glob
 from pathlib import Path
 
 from cdprl.config import ConfigError, load_config, locate_key, subset
+from cdprl.errors import CdprlError
 from cdprl.trajectory import trajectory_names
 
 
@@ -113,10 +114,14 @@ def policy_dataset(policy):
     return kinds[0] if len(kinds) == 1 else "combined"
 
 
+# iql.experiment keys that choose the learner, not IQLConfig fields
+LEARNER_KEYS = ("learner", "d3rlpy")
+
+
 def iql_sets(preset, seed):
     """``--set KEY=VALUE`` arguments for ``cdprl train``: the config's overrides of the preset."""
     iql = config["iql"]
-    sets = dict(iql[preset])
+    sets = {k: v for k, v in iql[preset].items() if k not in LEARNER_KEYS}
     sets.update(
         epochs=iql["epochs"],
         steps_per_epoch=iql["steps_per_epoch"],
@@ -126,6 +131,33 @@ def iql_sets(preset, seed):
         seed=seed,
     )
     return " ".join(f"--set {k}={_set_value(v)}" for k, v in sorted(sets.items()))
+
+
+def experiment_train_args(seed):
+    """``cdprl`` sub-command and arguments training the experiment policy: iql.experiment.learner picks our
+    IQL (``train --preset experiment``) or d3rlpy's IQL / TD3+BC / CQL (``train-d3rlpy``, steps = epochs x
+    steps_per_epoch, the iql.experiment keys mapped by cdprl.d3rlpy_learners.settings_from_iql).
+    """
+    iql = config["iql"]
+    learner = iql["experiment"]["learner"]
+    if learner == "cdprl":
+        return f"train --preset experiment {iql_sets('experiment', seed)}"
+    from cdprl.d3rlpy_learners import settings_from_iql
+
+    algo = learner.removeprefix("d3rlpy_")
+    sets = dict(
+        steps=iql["epochs"] * iql["steps_per_epoch"],
+        steps_per_epoch=iql["steps_per_epoch"],
+        batch_size=iql["batch_size"],
+        hidden=iql["hidden"],
+        threads=iql["torch_threads"],
+    )
+    try:
+        sets.update(settings_from_iql(algo, iql["experiment"]))
+    except CdprlError as exc:
+        sys.exit(f"cdprl: config error: {exc}")
+    args = " ".join(f"--set {k}={_set_value(v)}" for k, v in sorted(sets.items()))
+    return f"train-d3rlpy --algo {algo} --seed {seed} {args}"
 
 
 def _set_value(v):

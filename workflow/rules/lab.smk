@@ -1,6 +1,7 @@
 # Stage "lab" (paper §4): behaviour episodes through the PLC adapter (emulated lab over loopback ADS, or a
 # real lab's exports in lab.replay_dir), timeline matching into the experiment dataset, the experiment
-# policy, and the test line under open loop, open loop + tension form and DRL through the same link.
+# policy (our IQL, or d3rlpy's IQL / TD3+BC / CQL: iql.experiment.learner), and the test line under open
+# loop, open loop + tension form and DRL through the same link.
 
 
 rule lab_record:
@@ -69,12 +70,11 @@ rule train_experiment:
         CONDA_ENV
     threads: 1
     params:
-        sets=lambda wc: iql_sets("experiment", int(wc.seed)),
+        train=lambda wc: experiment_train_args(int(wc.seed)),
         outdir=lambda wc, output: os.path.dirname(output.policy),
     shell:
         "rm -rf {params.outdir}/checkpoint.json {params.outdir}/checkpoints && "
-        "cdprl train --dataset {input.dataset} --preset experiment --out {params.outdir} {params.sets} "
-        "--no-progress > {log} 2>&1"
+        "cdprl {params.train} --dataset {input.dataset} --out {params.outdir} --no-progress > {log} 2>&1"
 
 
 rule lab_evaluate:

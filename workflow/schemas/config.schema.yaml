@@ -50,6 +50,39 @@ $defs:
         type: array
         items: {type: integer, minimum: 0}
         uniqueItems: true
+  iql_experiment_overrides:
+    description: >-
+      iql_overrides (the same keys, keep the two lists equal) and the learner of the experiment policy
+    type: object
+    additionalProperties: false
+    properties:
+      policy_lr: {type: number, exclusiveMinimum: 0}
+      value_lr: {type: number, exclusiveMinimum: 0, description: "lr of the Q and V networks"}
+      policy_update_period: {type: integer, minimum: 1}
+      discount: {type: number, minimum: 0, maximum: 1}
+      beta: {type: number, exclusiveMinimum: 0}
+      beta_convention: {enum: [inverse_temperature, temperature]}
+      expectile: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+      exp_adv_clip: {type: number, exclusiveMinimum: 0}
+      target_tau: {type: number, exclusiveMinimum: 0, maximum: 1}
+      update_order: {enum: [jax, rlkit]}
+      normalize_observations: {type: boolean}
+      actor_exclude_obs:
+        description: observation columns the policy does not see (the critics see all); [27, 28, 29] = the action to be performed
+        type: array
+        items: {type: integer, minimum: 0}
+        uniqueItems: true
+      learner:
+        description: >-
+          cdprl (our IQL, cdprl train) or d3rlpy's IQL, TD3+BC or CQL (cdprl train-d3rlpy, steps = epochs x
+          steps_per_epoch; policy_lr, value_lr, discount, target_tau, actor_exclude_obs and
+          normalize_observations apply to all three, expectile, beta, exp_adv_clip to d3rlpy's IQL)
+        enum: [cdprl, d3rlpy_iql, d3rlpy_td3bc, d3rlpy_cql]
+        default: cdprl
+      d3rlpy:
+        description: d3rlpy config fields for the d3rlpy learners (e.g. conservative_weight), applied last
+        type: object
+        default: {}
   sim_collect:
     type: object
     additionalProperties: false
@@ -228,7 +261,7 @@ properties:
           minItems: 1
           uniqueItems: true
       sim: {$ref: "#/$defs/iql_overrides", default: {}}
-      experiment: {$ref: "#/$defs/iql_overrides", default: {}}
+      experiment: {$ref: "#/$defs/iql_experiment_overrides", default: {}}
 
   evaluate:
     type: object
