@@ -1,6 +1,7 @@
 # Stage "lab" (paper §4): behaviour episodes through the PLC adapter (emulated lab over loopback ADS, or a
 # real lab's exports in lab.replay_dir), timeline matching into the experiment dataset, the experiment
-# policy, and the test line under open loop, open loop + tension form and DRL through the same link.
+# policy (our IQL, or d3rlpy's IQL / TD3+BC / CQL: iql.experiment.learner), and the test line under open
+# loop, open loop + tension form and DRL through the same link.
 
 
 rule lab_record:
@@ -53,7 +54,7 @@ rule lab_dataset:
 rule train_experiment:
     input:
         dataset=f"{OUT}/lab/dataset.h5",
-        src=code("cdprl.commands.train"),
+        src=experiment_train_code(),
         lock=LOCK,
     output:
         policy=f"{OUT}/lab/policies/experiment/seed{{seed}}/policy.safetensors",
@@ -69,12 +70,11 @@ rule train_experiment:
         CONDA_ENV
     threads: 1
     params:
-        sets=lambda wc: iql_sets("experiment", int(wc.seed)),
+        train=lambda wc: experiment_train_args(int(wc.seed)),
         outdir=lambda wc, output: os.path.dirname(output.policy),
     shell:
         "rm -rf {params.outdir:q}/checkpoint.json {params.outdir:q}/checkpoints && "
-        "cdprl train --dataset {input.dataset:q} --preset experiment --out {params.outdir:q} {params.sets} "
-        "--no-progress > {log:q} 2>&1"
+        "cdprl {params.train} --dataset {input.dataset:q} --out {params.outdir:q} --no-progress > {log:q} 2>&1"
 
 
 rule lab_evaluate:
