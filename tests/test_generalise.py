@@ -326,3 +326,16 @@ def test_lab_line_runs_like_the_test_line_and_payload_override_is_the_plant_only
         (name, 0.4, 0),
     ]
     assert rows[0]["end_mm"] != rows[1]["end_mm"] and all(np.isfinite(r["end_mm"]) for r in rows)
+
+
+def test_a_run_whose_vicon_log_does_not_match_is_a_failure(tmp_path):
+    """A run the §4.2 matching rejects cannot be scored as a lab would: it is a terminated row with the
+    match's reason (never a success), for the test line and for every held-out line."""
+    from cdprl.lab.testline import evaluate_testline
+
+    cfg = _cfg()
+    cfg["lab"]["match"]["max_cost_mm"] = 1e-6  # no real match is that good
+    m = evaluate_testline(cfg, "open_loop", None, "open_loop", 0, tmp_path / "t")
+    assert m["terminated"] is True and m["reason"].startswith("timeline match failed: cost")
+    rows = g.run_lab(cfg, "open_loop", None, 0, hull={n: False for n, *_ in g.entries(cfg)})
+    assert rows and all(r["terminated"] == 1 and np.isnan(r["end_mm"]) for r in rows)

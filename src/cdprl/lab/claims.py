@@ -96,9 +96,9 @@ def lab_table(rows: Sequence[dict[str, Any]]) -> list[ResultCell]:
             "reasons": tuple(f"seed {r['seed']}: {r['reason'] or 'no reason recorded'}" for r in bad),
         }
         for m in (*LAB_METRICS, *EST_METRICS, *(f"true_{x}" for x in LAB_METRICS)):
-            if m not in sub[0]:
+            if not any(m in r for r in sub):
                 continue
-            x = np.array([float(r[m]) for r in done])
+            x = np.array([float(r[m]) for r in done if m in r])
             mean = float(x.mean()) if len(x) else float("nan")
             cells.append(ResultCell(ctl, "test_line", m, len(x), mean, ci95(x), **count))
     return cells

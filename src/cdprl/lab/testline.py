@@ -18,7 +18,9 @@ Metrics: end-point error per axis and its norm (Vicon minus reference, mean over
 of the hold), the RMS and the largest error along the move; ``true_`` versions from the plant's pose.
 ``terminated`` is 1 when a guard of :func:`cdprl.rollout.guard_violation` (slack cable, over-tension,
 left the workspace) trips anywhere in the recording, judged as a lab would from the load cells and the
-matched Vicon log (``reason`` says which and when).
+matched Vicon log (``reason`` says which and when), or when the Vicon log does not match the PLC log
+(§4.2: the run cannot be scored as a lab would, so it counts as a failure, never as a success; its
+numbers are computed at the best offset found and left out of every mean).
 """
 
 from __future__ import annotations
@@ -160,11 +162,11 @@ def evaluate_testline(
     write_recording(out, "test_line", rec, episode=900_000 + int(seed))
     write_episode_index(out, [("test_line", "test_line", int(seed))])
     plc_log, mocap, res = read_matched(out / "test_line", match_config(cfg))  # scored as a lab would
-    if not res.ok:
-        raise CdprlError(f"{out / 'test_line'}: timeline match failed: {res.reason}")
     t = plc_log.t_s
-    vicon = vicon_at(mocap, res, t)
+    vicon = vicon_at(mocap, res, t)  # a failed match still has its best offset: scored, never a success
     hit = guard_violation(ctx.robot, t, vicon, plc_log.tension_n, Guards())
+    if not res.ok:
+        hit = (0, f"timeline match failed: {res.reason}")
     tl = cfg["trajectories"]["experiment"]["test_line"]
     rest = ctx.timing.rest_s
     move = (rest, rest + float(tl["duration_s"]) + float(tl["hold_s"]))
