@@ -36,6 +36,17 @@ rows:
       the critics read m, advantages ~ 0, the weights ~ 1: the blind policy clones the average behaviour
       (m ~ 0), i.e. about open loop
     end_ratio: [0.85, 1.15]
+  - id: H6-xyz
+    overlay: config/designs/cartesian_velocity.yaml
+    change: >-
+      as H1b, but the policy reads the commanded displacement in Cartesian coordinates (xyz_delta, 3
+      values) instead of the cable velocities; critics read it and the reference at completion
+    prediction: >-
+      written after H1b (advantages ranked the episodes, corr(A, return) +0.55, but the policy's x went to
+      -20 mm, the wrong sign): the wrong direction is the cable-space input extrapolated to the test
+      line's direction of motion; in Cartesian coordinates eq. (15)'s act_j = m_j dx_j is a function of
+      the input, so the policy reaches the advantage-weighted m: at most half of open loop's end error
+    end_ratio: [0.0, 0.5]
   - id: H2-walk
     overlay: config/ablations/h2_walk.yaml
     change: eq. (15) with m as a random walk within the episode (step 0.1 x half-width per cycle)

@@ -8,7 +8,7 @@ import torch
 
 from cdprl.behaviour import ExperimentBehaviour
 from cdprl.errors import CdprlError
-from cdprl.features import extend, extended_dim, feature_map
+from cdprl.features import derived_map, extend, extended_dim, feature_map
 from cdprl.iql import IQL, preset
 from cdprl.policy import DeterministicActor, export_onnx
 
@@ -21,12 +21,13 @@ def _obs(n: int, seed: int = 0) -> np.ndarray:
 
 def test_enc_delta_is_encoders_now_minus_before():
     obs = _obs(5)
-    ext = extend(obs, ["enc_delta"])
-    assert ext.shape == (5, 38) and extended_dim(30, ["enc_delta"]) == 38
+    d = derived_map(30, ["enc_delta"])
+    ext = extend(obs, d)
+    assert ext.shape == (5, 38) and extended_dim(30, d) == 38
     np.testing.assert_array_equal(ext[:, :30], obs)
     np.testing.assert_allclose(ext[:, 30:], obs[:, M : 2 * M] - obs[:, :M], rtol=0, atol=1e-6)
-    np.testing.assert_array_equal(extend(obs, []), obs)
-    np.testing.assert_allclose(obs.astype(float) @ feature_map(30, ["enc_delta"]), ext, atol=1e-6)
+    np.testing.assert_array_equal(extend(obs, derived_map(30, [])), obs)
+    np.testing.assert_allclose(obs.astype(float) @ feature_map(30, d), ext, atol=1e-6)
 
 
 @pytest.mark.parametrize(
@@ -35,12 +36,12 @@ def test_enc_delta_is_encoders_now_minus_before():
 )
 def test_bad_feature_names_one_line(names, match):
     with pytest.raises(CdprlError, match=match):
-        extend(_obs(1), names)
+        derived_map(30, names)
 
 
 def test_not_a_state_vector():
     with pytest.raises(CdprlError, match="not a 3 m \\+ 6 state"):
-        feature_map(31, ["enc_delta"])
+        derived_map(31, ["enc_delta"])
 
 
 def test_critics_ignore_excluded_columns():
@@ -62,7 +63,7 @@ def test_critics_ignore_excluded_columns():
 def test_actor_with_features_matches_manual_and_onnx(tmp_path):
     """The loaded actor computes tanh(MLP((ext(obs)[cols] - mean) / std)); the ONNX graph does the same."""
     cols = [16, 17, 18, *range(30, 38)]  # p_ref when the action completes + encoder deltas
-    actor = DeterministicActor(30, 3, (8,), cols, ("enc_delta",))
+    actor = DeterministicActor(30, 3, (8,), cols, derived_map(30, ["enc_delta"]))
     g = torch.Generator().manual_seed(0)
     with torch.no_grad():
         for p in actor.parameters():
@@ -70,7 +71,9 @@ def test_actor_with_features_matches_manual_and_onnx(tmp_path):
         actor.obs_mean.copy_(torch.randn(len(cols), generator=g))
         actor.obs_std.copy_(torch.rand(len(cols), generator=g) + 0.5)
     obs = _obs(7, 2)
-    x = (torch.from_numpy(extend(obs, ["enc_delta"])[:, cols]) - actor.obs_mean) / actor.obs_std
+    x = (
+        torch.from_numpy(extend(obs, derived_map(30, ["enc_delta"]))[:, cols]) - actor.obs_mean
+    ) / actor.obs_std
     with torch.no_grad():
         want = torch.tanh(actor.layers[1](torch.relu(actor.layers[0](x))))
     with torch.no_grad():
@@ -152,7 +155,7 @@ def test_trained_policy_and_critics_apply_the_features(tmp_path):
     load_checkpoint(tmp_path / "run", iql, torch.Generator())
     assert data.obs_dim == 38 and iql.critic_columns == [*keep[:3], 27, 28, 29, *keep[3:]]
     obs, act = ds.observations[:50], ds.actions[:50]
-    x = (torch.from_numpy(extend(obs, ["enc_delta"])) - data.obs_mean) / data.obs_std
+    x = (torch.from_numpy(extend(obs, data.derived)) - data.obs_mean) / data.obs_std
     with torch.no_grad():
         mean = iql.actor(x[:, keep])
         q, v = iql.q(x[:, iql.critic_columns], torch.from_numpy(act)), iql.v(x[:, iql.critic_columns])
@@ -180,3 +183,21 @@ def test_sim_behaviour_varies_m_like_the_experiment_one():
     varied.reset(np.random.default_rng(5))
     for _ in range(5):  # no variation: the same draws as eq. (14)
         np.testing.assert_array_equal(plain(acc, None, False), varied(acc, None, False))
+
+
+def test_xyz_delta_is_the_commanded_displacement_near_home():
+    """xyz_delta = J^+ (enc_k - enc_{k-1}) recovers a small platform displacement at the home pose
+    (closed form: the cable lengths of two poses 1 mm apart), and needs the robot."""
+    from cdprl.kinematics import inverse_kinematics
+    from cdprl.robot import load_robot
+
+    robot = load_robot("ipanema2_lab")
+    dp = np.array([1e-3, -0.5e-3, 0.8e-3])
+    poses = np.stack([robot.home, robot.home + np.r_[dp, 0, 0, 0]])
+    lengths = inverse_kinematics(robot, poses)
+    obs = np.zeros(30)
+    obs[:8], obs[8:16] = lengths[0], lengths[1]
+    got = extend(obs[None], derived_map(30, ["xyz_delta"], robot))[0, 30:]
+    np.testing.assert_allclose(got, dp, rtol=0, atol=1e-7)  # 1e-4 of |dp|: second order in |dp|
+    with pytest.raises(CdprlError, match="'xyz_delta' needs the robot model"):
+        derived_map(30, ["xyz_delta"])

@@ -34,7 +34,7 @@ from safetensors.torch import save_file
 from torch import Tensor
 
 from cdprl.errors import CdprlError
-from cdprl.features import extend, extended_dim
+from cdprl.features import arch_entries, arch_map, extend, extended_dim
 from cdprl.io import atomic_path, sha256_file, write_json_atomic
 from cdprl.iql import BETA_CONVENTIONS
 
@@ -87,7 +87,7 @@ def save_critics(out_dir: str | os.PathLike, iql: IQL, data: Data, config: IQLCo
         "networks": list(NETWORKS),
         "obs_dim": data.raw_obs_dim,
         "act_dim": data.act_dim,
-        **({"obs_features": list(config.obs_features)} if config.obs_features else {}),
+        **arch_entries(config.obs_features, data.derived),
         "input_columns": cols,
         "hidden": [int(h) for h in config.hidden],
         "activation": "relu",
@@ -192,7 +192,7 @@ class Critics:
     def features(self, obs_raw: np.ndarray) -> np.ndarray:
         """Raw observations (n, obs_dim) → the critics' normalised input (n, len(columns)), float32."""
         obs = self._check("observations", obs_raw, self.obs_dim).astype(np.float32)
-        obs = extend(obs, self.meta["architecture"].get("obs_features", ()))
+        obs = extend(obs, arch_map(self.meta["architecture"]))
         mean, std = self.tensors["obs_mean"].numpy(), self.tensors["obs_std"].numpy()
         return ((obs[:, self.columns] - mean) / std).astype(np.float32)
 
@@ -250,7 +250,7 @@ def load_critics(path: str | os.PathLike) -> Critics:
     if iql["beta_convention"] not in BETA_CONVENTIONS:
         raise CdprlError(f"{side}: unknown iql.beta_convention {iql['beta_convention']!r}")
     try:
-        n_in = extended_dim(obs_dim, arch.get("obs_features", ()))
+        n_in = extended_dim(obs_dim, arch_map(arch))
     except CdprlError as exc:
         raise CdprlError(f"{side}: {exc}") from None
     if not cols or sorted(set(cols)) != cols or cols[0] < 0 or cols[-1] >= n_in or act_dim < 1:

@@ -9,20 +9,41 @@ performed / bound (3m+3 .. 3m+5). A derived feature is appended after these colu
   velocity x dt_action. It carries the motion of the reference (what eq. 15's dx_ref is made of) without
   the absolute encoder values, from which the cumulative compensation (and with it the behaviour
   episode's coefficient m) can be read.
+* ``xyz_delta``: the same motion in Cartesian coordinates, J^+ (enc_k - enc_{k-1}) (3 values, m), with
+  J the translational part of the nominal length Jacobian dl/dq (eq. 1) at the robot's home pose and J^+
+  its pseudo-inverse: the commanded platform displacement over the last action cycle, linearised at
+  home. It needs the robot model (the dataset's robot) and is the input on which eq. (15)'s
+  per-axis compensation act_j = m_j dx_j is a linear function.
 
 Every feature is linear, so the extended observation is ``obs @ M`` with ``M = [I | D]``
-(:func:`feature_map`): the same matrix in training, in the loaded policy and in its ONNX/TorchScript export.
+(:func:`feature_map`); D (:func:`derived_map`) is computed once when training starts and stored in the
+policy's and the critics' sidecars, so the loaded policy, its ONNX/TorchScript export and the critics
+apply the same matrix without the robot model.
 Network inputs then select columns of the extended vector (``IQLConfig.actor_exclude_obs`` /
 ``critic_exclude_obs`` index into it).
 """
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from cdprl.errors import CdprlError
 
-__all__ = ["FEATURES", "extend", "extended_dim", "feature_map"]
+if TYPE_CHECKING:
+    from cdprl.robot import Robot
+
+__all__ = [
+    "FEATURES",
+    "ROBOT_FEATURES",
+    "arch_entries",
+    "arch_map",
+    "derived_map",
+    "extend",
+    "extended_dim",
+    "feature_map",
+]
 
 
 def _cables(obs_dim: int) -> int:
@@ -32,7 +53,7 @@ def _cables(obs_dim: int) -> int:
     return m
 
 
-def _enc_delta(obs_dim: int) -> np.ndarray:
+def _enc_delta(obs_dim: int, robot: Robot | None = None) -> np.ndarray:
     m = _cables(obs_dim)
     d = np.zeros((obs_dim, m))
     d[np.arange(m), np.arange(m)] = -1.0
@@ -40,7 +61,22 @@ def _enc_delta(obs_dim: int) -> np.ndarray:
     return d
 
 
-FEATURES = {"enc_delta": _enc_delta}
+def _xyz_delta(obs_dim: int, robot: Robot | None = None) -> np.ndarray:
+    from cdprl.kinematics import length_jacobian
+
+    if robot is None:
+        raise CdprlError("obs_features: 'xyz_delta' needs the robot model (the dataset names none)")
+    m = _cables(obs_dim)
+    if m != robot.n_cables:
+        raise CdprlError(
+            f"obs_features: {m} encoders in the state, {robot.n_cables} cables on '{robot.name}'"
+        )
+    jt = length_jacobian(robot, np.asarray(robot.home, float))[:, :3]  # (m, 3): dl = J dp
+    return _enc_delta(obs_dim) @ np.linalg.pinv(jt).T  # (obs_dim, 3): J^+ (enc_k - enc_{k-1})
+
+
+FEATURES = {"enc_delta": _enc_delta, "xyz_delta": _xyz_delta}
+ROBOT_FEATURES = frozenset({"xyz_delta"})  # features that need the robot model
 
 
 def _check(names) -> tuple[str, ...]:
@@ -53,21 +89,49 @@ def _check(names) -> tuple[str, ...]:
     return names
 
 
-def feature_map(obs_dim: int, names) -> np.ndarray:
-    """M (obs_dim, extended_dim): the extended observation is obs @ M = [obs | features...]."""
-    blocks = [np.eye(obs_dim)] + [FEATURES[n](obs_dim) for n in _check(names)]
-    return np.hstack(blocks)
+def derived_map(obs_dim: int, names, robot: Robot | None = None) -> np.ndarray:
+    """D (obs_dim, k): the derived features ``names`` are obs @ D (k = 0 when ``names`` is empty)."""
+    blocks = [FEATURES[n](obs_dim, robot) for n in _check(names)]
+    return np.hstack(blocks) if blocks else np.zeros((obs_dim, 0))
 
 
-def extended_dim(obs_dim: int, names) -> int:
-    """Length of the extended observation."""
-    return obs_dim + sum(FEATURES[n](obs_dim).shape[1] for n in _check(names))
+def feature_map(obs_dim: int, derived: np.ndarray) -> np.ndarray:
+    """M (obs_dim, obs_dim + k) = [I | D]: the extended observation is obs @ M = [obs | obs @ D]."""
+    return np.hstack([np.eye(obs_dim), np.asarray(derived, float).reshape(obs_dim, -1)])
 
 
-def extend(obs: np.ndarray, names) -> np.ndarray:
-    """[obs | derived features] for observations (..., obs_dim); ``obs`` itself when ``names`` is empty."""
-    names = _check(names)
-    if not names:
+def extended_dim(obs_dim: int, derived: np.ndarray | None) -> int:
+    """Length of the extended observation for the derived map D (None: no derived features)."""
+    return obs_dim + (0 if derived is None else np.asarray(derived).reshape(obs_dim, -1).shape[1])
+
+
+def extend(obs: np.ndarray, derived: np.ndarray | None) -> np.ndarray:
+    """[obs | obs @ D] for observations (..., obs_dim); ``obs`` itself when D is None or has no column."""
+    if derived is None or np.asarray(derived).size == 0:
         return obs
     obs = np.asarray(obs)
-    return np.concatenate([obs] + [obs @ FEATURES[n](obs.shape[-1]).astype(obs.dtype) for n in names], -1)
+    return np.concatenate([obs, obs @ np.asarray(derived).astype(obs.dtype)], -1)
+
+
+def arch_entries(names, derived: np.ndarray) -> dict:
+    """The sidecar entries (policy and critics ``architecture``) recording the derived features."""
+    if not names:
+        return {}
+    return {"obs_features": list(names), "obs_feature_map": np.asarray(derived).tolist()}
+
+
+def arch_map(arch: dict) -> np.ndarray | None:
+    """D of a sidecar ``architecture`` (None without derived features); a sidecar that names robot-free
+    features only may omit the matrix, it is rebuilt from the names."""
+    names = tuple(arch.get("obs_features", ()))
+    if not names:
+        return None
+    obs_dim = int(arch["obs_dim"])
+    if "obs_feature_map" in arch:
+        d = np.asarray(arch["obs_feature_map"], dtype=float)
+        if d.ndim != 2 or d.shape[0] != obs_dim or not np.isfinite(d).all():
+            raise CdprlError(f"obs_feature_map: must be a finite ({obs_dim}, k) matrix, got shape {d.shape}")
+        return d
+    if set(names) & ROBOT_FEATURES:
+        raise CdprlError(f"obs_features {list(names)}: the sidecar lacks obs_feature_map")
+    return derived_map(obs_dim, names)

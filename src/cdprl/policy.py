@@ -31,7 +31,7 @@ from safetensors.torch import save_file
 from torch import Tensor, nn
 
 from cdprl.errors import CdprlError, NonFiniteError
-from cdprl.features import extended_dim, feature_map
+from cdprl.features import arch_map, extended_dim, feature_map
 from cdprl.io import atomic_path, sha256_file, write_json_atomic
 
 WEIGHTS, SIDECAR = "policy.safetensors", "policy.json"
@@ -50,7 +50,7 @@ class DeterministicActor(nn.Module):
         act_dim: int,
         hidden: tuple[int, ...],
         columns: list[int] | None = None,
-        features: tuple[str, ...] = (),
+        derived: np.ndarray | None = None,
     ) -> None:
         super().__init__()
         cols = list(range(obs_dim)) if columns is None else [int(c) for c in columns]
@@ -59,9 +59,9 @@ class DeterministicActor(nn.Module):
         self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in itertools.pairwise(sizes))
         self.register_buffer("obs_mean", torch.zeros(n_in))
         self.register_buffer("obs_std", torch.ones(n_in))
-        self.features = bool(features)
+        self.features = derived is not None and np.asarray(derived).size > 0
         if self.features:  # extended observation and column choice in one linear map, obs @ M[:, cols]
-            m = torch.from_numpy(feature_map(obs_dim, features)[:, cols]).float()
+            m = torch.from_numpy(feature_map(obs_dim, derived)[:, cols]).float()
             self.register_buffer("in_map", m, persistent=False)
         self.select = n_in < obs_dim and not self.features
         self.register_buffer("columns", torch.tensor(cols, dtype=torch.long), persistent=False)
@@ -105,7 +105,7 @@ def has_log_std(arch: dict[str, Any]) -> bool:
 def input_columns(arch: dict[str, Any]) -> list[int]:
     """Columns of the (extended) observation the network reads (``input_columns``, default all), validated."""
     feats = arch.get("obs_features", ())
-    n = extended_dim(int(arch["obs_dim"]), feats)
+    n = extended_dim(int(arch["obs_dim"]), arch_map(arch))
     cols = arch.get("input_columns")
     if cols is None:
         return list(range(n))
@@ -266,7 +266,7 @@ def load_policy(path: str | os.PathLike) -> Policy:
     extra = sorted(set(tensors) - set(shapes))
     if extra:
         raise CdprlError(f"{weights}: unexpected tensor '{extra[0]}'")
-    feats = tuple(arch.get("obs_features", ()))
+    feats = arch_map(arch)
     module = DeterministicActor(
         int(arch["obs_dim"]), int(arch["act_dim"]), tuple(arch["hidden"]), cols, feats
     )

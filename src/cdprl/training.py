@@ -24,7 +24,7 @@ import sys
 import time
 from dataclasses import fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from safetensors.torch import load_file, save_file
@@ -34,10 +34,13 @@ from tqdm import tqdm
 from cdprl.critics import save_critics
 from cdprl.dataset import Dataset, read_dataset
 from cdprl.errors import CdprlError
-from cdprl.features import extend
+from cdprl.features import ROBOT_FEATURES, arch_entries, derived_map, extend
 from cdprl.io import atomic_path, sha256_file, write_json_atomic, write_text_atomic
 from cdprl.iql import IQL, Batch, IQLConfig, resolve_reward_transform
 from cdprl.policy import save_policy
+
+if TYPE_CHECKING:
+    from cdprl.robot import Robot
 
 LOG_COLUMNS = (
     "epoch",
@@ -74,13 +77,27 @@ def observation_normalisation(obs: Tensor, eps: float) -> tuple[Tensor, Tensor]:
     return obs.mean(0).float(), torch.where(std < eps, 1.0, std + eps).float()
 
 
+def dataset_robot(ds: Dataset, features) -> Robot | None:
+    """The nominal robot model of a dataset (``lab_robot`` for the experiment, else ``robot``), loaded only
+    when a derived feature needs it (cdprl.features.ROBOT_FEATURES)."""
+    if not set(features) & ROBOT_FEATURES:
+        return None
+    from cdprl.robot import load_robot
+
+    cfg = ds.attrs.get("config", {})
+    name = cfg.get("lab_robot") if cfg.get("kind") == "experiment" else cfg.get("robot")
+    if not name:
+        raise CdprlError(f"{ds.path}: obs_features {list(features)} need a robot; the dataset names none")
+    return load_robot(name)
+
+
 class Data:
     """The dataset as one float32 tensor table [obs | act | rew | mask | next_obs] for one-gather sampling."""
 
     def __init__(self, ds: Dataset, config: IQLConfig) -> None:
-        features = tuple(config.obs_features)
-        observations = extend(ds.observations, features)  # [obs | derived features] (cdprl.features)
-        next_observations = extend(ds.next_observations, features)
+        self.derived = derived_map(ds.obs_dim, config.obs_features, dataset_robot(ds, config.obs_features))
+        observations = extend(ds.observations, self.derived)  # [obs | derived features] (cdprl.features)
+        next_observations = extend(ds.next_observations, self.derived)
         self.raw_obs_dim, self.act_dim, self.n = ds.obs_dim, ds.act_dim, ds.n
         self.obs_dim = observations.shape[1]
         self.source = {"path": str(ds.path), "content_hash": ds.content_hash, "n": ds.n}
@@ -360,7 +377,7 @@ def _export(out: Path, iql: IQL, data: Data, ds: Dataset, config: IQLConfig) -> 
     arch = {
         "type": "gaussian_mlp_tanh_mean",
         "obs_dim": data.raw_obs_dim,
-        **({"obs_features": list(config.obs_features)} if config.obs_features else {}),
+        **arch_entries(config.obs_features, data.derived),
         "input_columns": iql.actor_columns,
         "act_dim": data.act_dim,
         "hidden": list(config.hidden),

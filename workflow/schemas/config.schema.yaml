@@ -60,9 +60,9 @@ $defs:
         items: {type: integer, minimum: 0}
         uniqueItems: true
       obs_features:
-        description: "derived features appended to the 30-value state (cdprl.features): enc_delta = encoders at t_k - at t_{k-1} (columns 30-37); the exclude lists index into the extended vector"
+        description: "derived features appended to the 30-value state (cdprl.features): enc_delta = encoders at t_k - at t_{k-1} (8 columns), xyz_delta = J^+ enc_delta at the home pose (3 columns, the commanded displacement); appended in the listed order from column 30; the exclude lists index into the extended vector"
         type: array
-        items: {enum: [enc_delta]}
+        items: {enum: [enc_delta, xyz_delta]}
         uniqueItems: true
   iql_experiment_overrides:
     description: >-
@@ -92,9 +92,9 @@ $defs:
         items: {type: integer, minimum: 0}
         uniqueItems: true
       obs_features:
-        description: "derived features appended to the 30-value state (cdprl.features): enc_delta = encoders at t_k - at t_{k-1} (columns 30-37); the exclude lists index into the extended vector"
+        description: "derived features appended to the 30-value state (cdprl.features): enc_delta = encoders at t_k - at t_{k-1} (8 columns), xyz_delta = J^+ enc_delta at the home pose (3 columns, the commanded displacement); appended in the listed order from column 30; the exclude lists index into the extended vector"
         type: array
-        items: {enum: [enc_delta]}
+        items: {enum: [enc_delta, xyz_delta]}
         uniqueItems: true
       learner:
         description: >-
