@@ -27,7 +27,7 @@ GEN = (
 )
 
 
-def _run(root: Path, name: str, drl=(6.0, 1.0), ol=(15.0, 0.0), drl_rms=8.0, ol_rms=10.0) -> str:
+def _run(root: Path, name: str, drl=(6.0, 1.0), ol=(15.0, 0.0), drl_rms=8.0, ol_rms=10.0, dead="0/5") -> str:
     out = f"results/{name}"
     (root / "ov").mkdir(exist_ok=True)
     (root / "ov" / f"{name}.yaml").write_text(f"outdir: {out}\nseeds: [0, 1, 2, 3, 4]\n")
@@ -35,7 +35,7 @@ def _run(root: Path, name: str, drl=(6.0, 1.0), ol=(15.0, 0.0), drl_rms=8.0, ol_
         ("open_loop", "end_mm", 5, ol[0], ol[1], "", "0/5"),
         ("open_loop", "rms_mm", 5, ol_rms, 0.0, "", "0/5"),
         ("calibrated", "end_mm", 5, 1.5, 0.0, "", "0/5"),
-        ("drl", "end_mm", 5, drl[0], drl[1], "", "0/5"),
+        ("drl", "end_mm", 5, drl[0], drl[1], "", dead),
         ("drl", "rms_mm", 5, drl_rms, 0.5, "", "0/5"),
     ]
     write_csv(root / out / "tables" / "lab_table.csv", LAB_COLUMNS, rows)
@@ -58,6 +58,7 @@ def test_ratios_verdicts_and_not_run(tmp_path):
     a = _run(tmp_path, "a", drl=(6.0, 1.0))  # ratio 0.4, upper 7 / 15 = 0.467: halves
     b = _run(tmp_path, "b", drl=(7.0, 1.0))  # ratio 0.467, upper 0.533: does not halve
     c = _run(tmp_path, "c", drl=(6.0, 1.0), drl_rms=12.0)  # path RMS above open loop's: does not halve
+    e = _run(tmp_path, "e", dead="1/5")  # halves on the finished seeds, but one run failed
     (tmp_path / "ov" / "d.yaml").write_text("outdir: results/d\n")  # never run
     reg = _registry(
         tmp_path,
@@ -66,6 +67,7 @@ def test_ratios_verdicts_and_not_run(tmp_path):
             _row("B", b, 0.0, 0.3),
             _row("C", c, 0.3, 0.5),
             _row("D", "ov/d.yaml", 0, 1),
+            _row("E", e, 0, 1),
         ],
     )
     rows = {r["id"]: r for r in study_rows(load_registry(reg, tmp_path), tmp_path)}
@@ -74,6 +76,7 @@ def test_ratios_verdicts_and_not_run(tmp_path):
     assert (rows["B"]["held"], rows["B"]["halves"]) == (0, 0)
     assert (rows["C"]["held"], rows["C"]["halves"]) == (1, 0)
     assert rows["D"]["status"] == "not run" and rows["D"]["end_ratio"] == ""
+    assert (rows["E"]["held"], rows["E"]["halves"], rows["E"]["drl_terminated"]) == (1, 0, "1/5")
     write_study(list(rows.values()), tmp_path / "t.csv", tmp_path / "t.md")
     md = (tmp_path / "t.md").read_text()
     assert "| D | c | p | 0-1 | not run |" in md and "did not hold" in md

@@ -9,8 +9,8 @@ over seeds, :mod:`cdprl.lab.claims`) and, when present, its generalisation table
 
 * ``end_ratio`` = mean DRL end error / mean open-loop end error, ``end_ratio_hi`` with DRL's upper 95 %
   bound; ``held``: the measured ratio lies in the predicted interval (1) or not (0);
-* ``halves``: the design criterion, DRL's upper 95 % bound <= 0.5 x open loop and DRL's path RMS below
-  open loop's;
+* ``halves``: the design criterion, DRL's upper 95 % bound <= 0.5 x open loop, DRL's path RMS below
+  open loop's, and no terminated DRL run (``drl_terminated``, the lab table's k/n);
 * ``gen_lab_ratio``: over the held-out lab lines and payloads, the mean over (line, payload) of the
   DRL end error (mean over seeds) / the open-loop end error at the same pair; a terminated DRL episode
   makes the ratio ``inf`` (a failure is never averaged as a success).
@@ -40,6 +40,7 @@ COLUMNS = (
     "pred_lo",
     "pred_hi",
     "n_seeds",
+    "drl_terminated",
     "drl_end_mm",
     "drl_end_ci95",
     "drl_rms_mm",
@@ -171,7 +172,8 @@ def study_rows(registry: list[dict[str, Any]], root: str | os.PathLike = ".") ->
             end_ratio=ratio,
             end_ratio_hi=ratio_hi,
             held=int(lo <= ratio <= hi),
-            halves=int(ratio_hi <= 0.5 and float(d_rms["mean"]) < ol_rms),
+            drl_terminated=d_end.get("terminated", ""),
+            halves=int(ratio_hi <= 0.5 and float(d_rms["mean"]) < ol_rms and not _dead(d_end)),
         )
         gen = tables / "generalisation.csv"
         if gen.is_file():
@@ -179,6 +181,12 @@ def study_rows(registry: list[dict[str, Any]], root: str | os.PathLike = ".") ->
             row.update(gen_lab_ratio=g, gen_lab_pairs=n, gen_lab_terminated=dead)
         out.append(row)
     return out
+
+
+def _dead(cell: dict[str, str]) -> bool:
+    """Whether a lab-table cell counts a terminated run ("k/n" with k > 0)."""
+    k = str(cell.get("terminated", "0/0")).partition("/")[0]
+    return bool(k.strip()) and k.strip() != "0"
 
 
 def _num(v: Any, f: str = ".3g") -> str:
@@ -198,12 +206,14 @@ def study_markdown(rows: list[dict[str, Any]]) -> list[str]:
             out.append(f"| {r['id']} | {r['change']} | {r['prediction']} | {pred} | not run | | | | | |")
             continue
         verdict = "held" if r["held"] else "did not hold"
+        dead = _dead({"terminated": r["drl_terminated"]})
+        term = f", {r['drl_terminated']} terminated" if dead else ""
         gen = _num(r["gen_lab_ratio"], ".2f")
         if gen and r["gen_lab_terminated"]:
             gen += f" ({r['gen_lab_terminated']} terminated)"
         out.append(
             f"| {r['id']} | {r['change']} | {r['prediction']} | {pred} | "
-            f"{r['drl_end_mm']:.3g} +- {r['drl_end_ci95']:.2g} ({r['n_seeds']} seeds) | "
+            f"{r['drl_end_mm']:.3g} +- {r['drl_end_ci95']:.2g} ({r['n_seeds']} seeds{term}) | "
             f"{r['drl_rms_mm']:.3g} +- {r['drl_rms_ci95']:.2g} | "
             f"{r['open_loop_end_mm']:.3g} / {r['open_loop_rms_mm']:.3g} | "
             f"{r['end_ratio']:.2f} (upper {r['end_ratio_hi']:.2f}) | {verdict} | {gen} |"
