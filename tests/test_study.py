@@ -10,21 +10,9 @@ import pytest
 from cdprl.errors import CdprlError
 from cdprl.figures import render
 from cdprl.figures.datafile import write_csv
+from cdprl.generalise import COLUMNS as GEN
 from cdprl.lab.claims import LAB_COLUMNS
 from cdprl.study import gen_lab_ratio, load_registry, study_rows, write_study
-
-GEN = (
-    "branch",
-    "controller",
-    "policy",
-    "seed",
-    "trajectory",
-    "payload_rel",
-    "end_mm",
-    "rms_mm",
-    "max_mm",
-    "terminated",
-)
 
 
 def _run(root: Path, name: str, drl=(6.0, 1.0), ol=(15.0, 0.0), drl_rms=8.0, ol_rms=10.0, dead="0/5") -> str:
@@ -85,18 +73,18 @@ def test_ratios_verdicts_and_not_run(tmp_path):
 
 def test_generalisation_ratio_counts_terminated_as_failure(tmp_path):
     rows = [
-        ("lab", "open_loop", "", 0, "l1", 0.0, 10.0, 5, 12, 0),
-        ("lab", "open_loop", "", 0, "l1", 0.4, 20.0, 5, 12, 0),
-        ("lab", "drl", "experiment", 0, "l1", 0.0, 4.0, 3, 5, 0),
-        ("lab", "drl", "experiment", 1, "l1", 0.0, 6.0, 3, 5, 0),
-        ("lab", "drl", "experiment", 0, "l1", 0.4, 10.0, 3, 5, 0),
-        ("sim", "drl", "linear", 0, "s1", 0.0, 100.0, 3, 5, 0),  # other branch: ignored
+        ("lab", "open_loop", "", 0, "l1", 0.0, 1, 10.0, 5, 12, 0),
+        ("lab", "open_loop", "", 0, "l1", 0.4, 1, 20.0, 5, 12, 0),
+        ("lab", "drl", "experiment", 0, "l1", 0.0, 1, 4.0, 3, 5, 0),
+        ("lab", "drl", "experiment", 1, "l1", 0.0, 1, 6.0, 3, 5, 0),
+        ("lab", "drl", "experiment", 0, "l1", 0.4, 1, 10.0, 3, 5, 0),
+        ("sim", "drl", "linear", 0, "s1", 0.0, 1, 100.0, 3, 5, 0),  # other branch: ignored
     ]
     p = tmp_path / "generalisation.csv"
     write_csv(p, GEN, rows)
     ratio, pairs, dead = gen_lab_ratio(p)
     assert (pairs, dead) == (2, 0) and ratio == pytest.approx((5 / 10 + 10 / 20) / 2)
-    write_csv(p, GEN, [*rows, ("lab", "drl", "experiment", 1, "l1", 0.4, float("nan"), 3, 5, 1)])
+    write_csv(p, GEN, [*rows, ("lab", "drl", "experiment", 1, "l1", 0.4, 1, float("nan"), 3, 5, 1)])
     ratio, pairs, dead = gen_lab_ratio(p)
     assert dead == 1 and math.isinf(ratio)
 

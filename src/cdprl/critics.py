@@ -21,7 +21,6 @@ is the one place that maps a raw observation to the critics' input.
 from __future__ import annotations
 
 import itertools
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,7 +28,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
-from safetensors import SafetensorError, safe_open
 from safetensors.torch import save_file
 from torch import Tensor
 
@@ -37,6 +35,7 @@ from cdprl.errors import CdprlError
 from cdprl.features import arch_entries, arch_map, extend, extended_dim
 from cdprl.io import atomic_path, sha256_file, write_json_atomic
 from cdprl.iql import BETA_CONVENTIONS
+from cdprl.weights import check_shapes, read_sidecar, read_weights
 
 if TYPE_CHECKING:
     from cdprl.iql import IQL, IQLConfig
@@ -225,15 +224,7 @@ def load_critics(path: str | os.PathLike) -> Critics:
         raise CdprlError(f"{side}: critics sidecar not found (trained before critics were saved?)")
     if not weights.is_file():
         raise CdprlError(f"{weights}: critics weights not found")
-    try:
-        meta = json.loads(side.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise CdprlError(f"{side}: not valid JSON: {' '.join(str(exc).split())}") from None
-    if meta.get("format") != FORMAT:
-        raise CdprlError(f"{side}: not a {FORMAT} sidecar (format = {meta.get('format')!r})")
-    for key in ("architecture", "iql", "reward_transform", "weights_sha256"):
-        if key not in meta:
-            raise CdprlError(f"{side}: missing key '{key}'")
+    meta = read_sidecar(side, FORMAT, ("architecture", "iql", "reward_transform", "weights_sha256"))
     arch = meta["architecture"]
     try:
         obs_dim, act_dim = int(arch["obs_dim"]), int(arch["act_dim"])
@@ -255,24 +246,6 @@ def load_critics(path: str | os.PathLike) -> Critics:
         raise CdprlError(f"{side}: {exc}") from None
     if not cols or sorted(set(cols)) != cols or cols[0] < 0 or cols[-1] >= n_in or act_dim < 1:
         raise CdprlError(f"{side}: input_columns {cols} must be increasing indices below {n_in}")
-    try:
-        with safe_open(str(weights), framework="pt") as f:
-            tensors = {k: f.get_tensor(k).float() for k in f.keys()}
-    except (SafetensorError, OSError) as exc:
-        raise CdprlError(
-            f"{weights}: not a readable safetensors file: {' '.join(str(exc).split())}"
-        ) from None
-    if sha256_file(weights) != meta["weights_sha256"]:
-        raise CdprlError(f"{weights}: sha256 does not match {SIDECAR} (weights replaced or corrupt)")
-    shapes = expected_shapes(arch)
-    for name, shape in shapes.items():
-        if name not in tensors:
-            raise CdprlError(f"{weights}: missing tensor '{name}'")
-        if list(tensors[name].shape) != shape:
-            raise CdprlError(
-                f"{weights}: tensor '{name}' has shape {list(tensors[name].shape)}, expected {shape}"
-            )
-    extra = sorted(set(tensors) - set(shapes))
-    if extra:
-        raise CdprlError(f"{weights}: unexpected tensor '{extra[0]}'")
+    tensors = {k: v.float() for k, v in read_weights(weights, meta["weights_sha256"], SIDECAR).items()}
+    check_shapes(weights, tensors, expected_shapes(arch))
     return Critics(meta=meta, tensors=tensors)

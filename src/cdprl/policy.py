@@ -17,7 +17,6 @@ of a Gaussian policy; a deterministic actor, or one whose std depends on the sta
 from __future__ import annotations
 
 import itertools
-import json
 import os
 import warnings
 from dataclasses import dataclass
@@ -26,13 +25,13 @@ from typing import Any
 
 import numpy as np
 import torch
-from safetensors import SafetensorError, safe_open
 from safetensors.torch import save_file
 from torch import Tensor, nn
 
 from cdprl.errors import CdprlError, NonFiniteError
 from cdprl.features import arch_map, extended_dim, feature_map
 from cdprl.io import atomic_path, sha256_file, write_json_atomic
+from cdprl.weights import check_shapes, read_sidecar, read_weights
 
 WEIGHTS, SIDECAR = "policy.safetensors", "policy.json"
 FORMAT = "cdprl-policy"
@@ -227,45 +226,15 @@ def load_policy(path: str | os.PathLike) -> Policy:
         pickles = sorted(p.name for p in d.glob("*") if p.suffix in _PICKLE_SUFFIXES)
         extra = f" (found {', '.join(pickles)}: pickle files are refused)" if pickles else ""
         raise CdprlError(f"{weights}: policy weights not found{extra}")
-    try:
-        meta = json.loads(side.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise CdprlError(f"{side}: not valid JSON: {' '.join(str(exc).split())}") from None
-    if meta.get("format") != FORMAT:
-        raise CdprlError(f"{side}: not a {FORMAT} sidecar (format = {meta.get('format')!r})")
-    for key in ("architecture", "action_scale_m", "weights_sha256"):
-        if key not in meta:
-            raise CdprlError(f"{side}: missing key '{key}'")
-    try:  # safetensors never executes code; a pickle is never unpickled here
-        with safe_open(str(weights), framework="pt") as f:
-            tensors = {k: f.get_tensor(k) for k in f.keys()}
-    except (SafetensorError, OSError) as exc:
-        with open(weights, "rb") as f:
-            head = f.read(4)
-        if head[:1] == b"\x80" or head == b"PK\x03\x04":
-            raise CdprlError(f"{weights}: is a pickle / torch.save file, not safetensors: refused") from None
-        raise CdprlError(
-            f"{weights}: not a readable safetensors file: {' '.join(str(exc).split())}"
-        ) from None
-    if sha256_file(weights) != meta["weights_sha256"]:
-        raise CdprlError(f"{weights}: sha256 does not match {SIDECAR} (weights replaced or corrupt)")
+    meta = read_sidecar(side, FORMAT, ("architecture", "action_scale_m", "weights_sha256"))
+    tensors = read_weights(weights, meta["weights_sha256"], SIDECAR)
     arch = meta["architecture"]
     try:
         cols = input_columns(arch)
         has_log_std(arch)
     except CdprlError as exc:
         raise CdprlError(f"{side}: {exc}") from None
-    shapes = expected_shapes(arch)
-    for name, shape in shapes.items():
-        if name not in tensors:
-            raise CdprlError(f"{weights}: missing tensor '{name}'")
-        if list(tensors[name].shape) != shape:
-            raise CdprlError(
-                f"{weights}: tensor '{name}' has shape {list(tensors[name].shape)}, expected {shape}"
-            )
-    extra = sorted(set(tensors) - set(shapes))
-    if extra:
-        raise CdprlError(f"{weights}: unexpected tensor '{extra[0]}'")
+    check_shapes(weights, tensors, expected_shapes(arch))
     feats = arch_map(arch)
     module = DeterministicActor(
         int(arch["obs_dim"]), int(arch["act_dim"]), tuple(arch["hidden"]), cols, feats
