@@ -47,6 +47,16 @@ rows:
       line's direction of motion; in Cartesian coordinates eq. (15)'s act_j = m_j dx_j is a function of
       the input, so the policy reaches the advantage-weighted m: at most half of open loop's end error
     end_ratio: [0.0, 0.5]
+  - id: H6-dirs
+    overlay: config/designs/cartesian_velocity_dirs.yaml
+    change: >-
+      as H6-xyz over behaviour data on 15 two-part paths of drawn directions (2 episodes each, the same
+      30 episodes) instead of the paper's 5 paths
+    prediction: >-
+      written after H6-xyz (the test line's inputs lie ~30x the data's spacing away from every dataset
+      state, and the policy extrapolates x to -0.10 mm per cycle where the nearest data ask +0.003):
+      data that cover the directions of motion leave nothing to extrapolate; at most half of open loop
+    end_ratio: [0.0, 0.5]
   - id: H2-walk
     overlay: config/ablations/h2_walk.yaml
     change: eq. (15) with m as a random walk within the episode (step 0.1 x half-width per cycle)

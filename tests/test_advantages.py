@@ -249,3 +249,19 @@ def test_cli_json(tmp_path, capsys):
         == 1
     )
     assert "critics sidecar not found" in capsys.readouterr().err
+
+
+def test_m_readability_known_answers():
+    """An input that carries the episode's m reads it (R^2 ~ 1); one that is the same path for every
+    episode does not (R^2 <= 0): other episodes' neighbours carry other m."""
+    from cdprl.advantages import m_readability
+
+    rng = np.random.default_rng(0)
+    n_ep, steps = 30, 40
+    m = rng.uniform(-0.02, 0.02, (n_ep, 3))
+    rows = np.repeat(np.arange(n_ep), steps)
+    path = np.tile(np.linspace(0, 1, steps), n_ep)[:, None]
+    blind = np.hstack([path, 0 * path])  # every episode follows the same path
+    leaky = np.hstack([path, 100 * m[rows, :1], 100 * m[rows, 1:2], 100 * m[rows, 2:]])
+    assert all(r < 0.05 for r in m_readability(blind, rows, m, 10))
+    assert all(r > 0.6 for r in m_readability(leaky, rows, m, 10))  # measured 0.69-0.83

@@ -59,6 +59,7 @@ __all__ = [
     "format_report",
     "jsonable",
     "knn_action_diversity",
+    "m_readability",
     "subsample",
     "testline_compensation",
 ]
@@ -139,6 +140,34 @@ def episode_coefficients(ds: Dataset) -> dict[str, np.ndarray]:
     return {"ids": ids, "m": m, "r2": r2}
 
 
+def m_readability(
+    features: np.ndarray, row_episode: np.ndarray, m_episode: np.ndarray, k: int
+) -> list[float]:
+    """How well a network's input reveals the behaviour episode's eq. (15) m, per axis: R^2 of predicting
+    each transition's m by the mean m of its ``k`` nearest transitions *from other episodes* (KD-tree on
+    the normalised input; the transition's own episode is left out, so following one trajectory does not
+    count). ~1: the input tells the episodes apart by their m (a learner can clone each episode); <= 0: it
+    does not (every state holds the whole range of m). ``row_episode`` (n,) indexes ``m_episode`` (E, 3)."""
+    n = features.shape[0]
+    longest = int(np.bincount(row_episode).max())
+    kk = min(n, k + longest)  # enough neighbours to find k outside the transition's own episode
+    _, nb = cKDTree(features).query(features, kk)
+    nb = np.asarray(nb).reshape(n, -1)
+    pred = np.full((n, 3), math.nan)
+    for i in range(n):
+        others = nb[i][row_episode[nb[i]] != row_episode[i]][:k]
+        if others.size:
+            pred[i] = np.nanmean(m_episode[row_episode[others]], axis=0)
+    truth = m_episode[row_episode]
+    out = []
+    for j in range(3):
+        ok = np.isfinite(pred[:, j]) & np.isfinite(truth[:, j])
+        y, f = truth[ok, j], pred[ok, j]
+        ss = float(np.square(y - y.mean()).sum()) if y.size else 0.0
+        out.append(1.0 - float(np.square(y - f).sum()) / ss if ss > 0 else math.nan)
+    return out
+
+
 def pearson(x: np.ndarray, y: np.ndarray) -> float:
     """Pearson correlation over the pairs where both are finite; NaN with < 3 pairs or a constant side."""
     x, y = np.asarray(x, float), np.asarray(y, float)
@@ -197,6 +226,14 @@ def advantage_report(
         diversity["policy_input"] = {"columns": list(cols), **knn_action_diversity(fn(obs), act, k)}
 
     episodes = _episodes(ds, idx, adv, r, scale, shift)
+    if episodes["m"] is not None:  # can each network read the episode's m from its input?
+        coef = episode_coefficients(ds)
+        pos = {int(e): i for i, e in enumerate(coef["ids"])}
+        rows = np.array([pos[int(e)] for e in ds.episode_ids[idx]])
+        read = {"critic_input": m_readability(feats, rows, coef["m"], k)}
+        if policy_inputs is not None:
+            read["policy_input"] = m_readability(policy_inputs[1](obs), rows, coef["m"], k)
+        episodes["m"]["readable_r2"] = read
     return {
         "dataset": {
             "path": str(ds.path),
@@ -442,6 +479,9 @@ def format_report(rep: dict[str, Any]) -> str:
             lines.append(
                 f"  {label:<46}" + "".join(_f(x, spec) if spec != "10d" else f"{x:10d}" for x in em[key])
             )
+        for name, r2 in em.get("readable_r2", {}).items():
+            label = f"m readable from the {name.replace('_', ' ')} (R^2)"
+            lines.append(f"  {label:<46}" + "".join(_f(x, "+10.3f") for x in r2))
     tl = rep.get("testline")
     if tl is not None:
         lines += [
