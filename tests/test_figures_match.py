@@ -89,23 +89,24 @@ def test_replay_branch_gives_the_emulated_dataset(ci_run, tmp_path):
 
 
 def _jobs_after_touch(ci_run: Path, rel: str) -> set[str]:
-    """Rules `snakemake -n` plans on the finished CI run after ``rel``'s mtime moves into the future
-    (restored afterwards, so the run stays up to date for the other tests)."""
+    """Rules `snakemake -n` plans on the finished CI run after an edit of ``rel`` (a comment line
+    appended: Snakemake compares recorded input checksums, so a new mtime alone is no edit); the file's
+    bytes and mtime are restored afterwards, so the run stays up to date for the other tests."""
     import re
-    import time
 
     path = ROOT / rel
-    st = path.stat()
-    os.utime(path, (st.st_atime, time.time() + 60))
+    st, text = path.stat(), path.read_bytes()
+    path.write_bytes(text + b"\n# edited by tests/test_figures_match.py\n")
     try:
         cmd = [str(BIN / "snakemake"), "-n", "--configfile", "config/ci.yaml", "--config", f"outdir={ci_run}"]
         res = subprocess.run(
             cmd, cwd=ROOT, capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL
         )
     finally:
+        path.write_bytes(text)
         os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
-    return set(re.findall(r"(?m)^rule (\w+):", res.stdout)) - {"all"}
+    return set(re.findall(r"(?m)^(?:local)?rule (\w+):", res.stdout)) - {"all"}
 
 
 @pytest.mark.slow
@@ -114,17 +115,12 @@ def test_rules_rerun_only_for_the_code_they_run(ci_run):
     assert _jobs_after_touch(ci_run, "src/cdprl/figures/fig9_returns.py") == {"fig9_returns"}
     after_iql = _jobs_after_touch(ci_run, "src/cdprl/iql.py")
     assert {"train_sim", "train_experiment", "eval_policy", "lab_evaluate"} <= after_iql
-    assert not after_iql & {
-        "robot",
-        "collect_shard",
-        "sim_dataset",
-        "lab_record",
-        "lab_dataset",
-        "eval_baseline",
-    }
+    # the lab dataset stage reads the experiment preset's reward transform from cdprl.iql: it reruns too
+    assert not after_iql & {"robot", "collect_shard", "sim_dataset", "lab_record", "eval_baseline"}
     after_plant = _jobs_after_touch(ci_run, "src/cdprl/plant.py")
-    assert {"collect_shard", "lab_record", "eval_baseline"} <= after_plant
-    assert not after_plant & {"robot", "fig2_robot", "fig7_trajectories", "train_sim", "train_experiment"}
+    # collection onwards (training follows its new datasets); the robot stage and its figures do not
+    assert {"collect_shard", "lab_record", "eval_baseline", "train_sim"} <= after_plant
+    assert not after_plant & {"robot", "fig2_robot", "fig7_trajectories"}
 
 
 def _dry_run_jobs(ci_run: Path, extra: Path) -> set[str]:
