@@ -30,7 +30,7 @@ trajectories:                   # every point is RELATIVE to the robot's home po
     start: [0.0, 0.0, 0.0]
     duration_s: 3.0             # = collect.linear.steps * dt_action = 300 * 10 ms (one episode)
     # 8 ends on a horizontal ring (1 m, every 45 deg) + 8 between them (0.8 m out, +-0.6 m in z): every
-    # move is 1.0 m long, peak speed 1.875 * 1.0 / 3.0 = 0.625 m/s (DESIGN §3 worked example).
+    # move is 1.0 m long, peak speed 1.875 * 1.0 / 3.0 = 0.625 m/s (docs/design.md §3.6 worked example).
     train_ends:
       - [ 1.0,     0.0,     0.0]
       - [ 0.7071,  0.7071,  0.0]

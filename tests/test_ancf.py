@@ -36,7 +36,7 @@ def test_static_hold_at_home(robot):
 
 @pytest.mark.parametrize("reality", [False, True])
 def test_short_move_agrees_with_elastic_plant(robot, reality):
-    """0.24 m quintic move in 1 s, 2 ms steps, 10 ms chunks, tensions 400-600 N (notes: ~0.05 / 0.25 mm).
+    """0.24 m quintic move in 1 s, 2 ms steps, 10 ms chunks, 400-600 N (docs/design.md §5: ~0.05 / 0.25 mm).
 
     Measured: 0.055 mm mean / 0.11 mm max (nominal plant), 0.036 / 0.10 mm with the reality gap on.
     """

@@ -1,4 +1,4 @@
-"""Dataset file contract (DESIGN §4): round trip, alignment, hashes, failures, merge, d3rlpy readability."""
+"""Dataset file contract (docs/design.md §4.2): round trip, alignment, hashes, failures, merge, d3rlpy."""
 
 from __future__ import annotations
 

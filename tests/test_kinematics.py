@@ -48,7 +48,7 @@ def _rz(g):
 
 def test_ik_at_home_by_hand(robot):
     l = inverse_kinematics(robot, np.array([0.0, 0.0, 2.5, 0.0, 0.0, 0.0]))
-    # CASPR IPAnema 2 "original" (notes §1): a_1 = (-4, 3, 5), b_1 = (-0.65, 0.125, 0.25).
+    # CASPR IPAnema 2 "original" (docs/design.md §3.1): a_1 = (-4, 3, 5), b_1 = (-0.65, 0.125, 0.25).
     # a_1 - P - b_1 = (-4 + 0.65, 3 - 0.125, 5 - 2.5 - 0.25) = (-3.35, 2.875, 2.25)
     l1 = math.sqrt(3.35**2 + 2.875**2 + 2.25**2)  # = sqrt(11.2225 + 8.265625 + 5.0625) = sqrt(24.550625)
     # a_5 = (-4, 3, 1), b_5 = (-0.75, 0.10, 0.75): (-4 + 0.75, 3 - 0.1, 1 - 2.5 - 0.75) = (-3.25, 2.9, -2.25)
@@ -169,7 +169,7 @@ def test_fk_under_length_noise(robot):
         f"\nFK, 1 mm length noise: mean |error| x/y/z = {np.round(pos_mm, 3)} mm, "
         f"a/b/c = {np.round(ang_mrad, 3)} mrad; max {1e3 * e[:, 0:3].max():.2f} mm"
     )
-    # notes §4 measured 0.63 / 0.96 / 0.64 mm and 1.6 / 0.7 / 0.9 mrad: the error is of the noise's order
+    # docs/design.md §3.2: measured 0.63 / 0.96 / 0.64 mm and 1.6 / 0.7 / 0.9 mrad, the noise's order
     assert np.all(pos_mm < 3.0) and np.all(pos_mm > 0.1)
     assert np.all(ang_mrad < 5.0) and np.all(ang_mrad > 0.1)
 

@@ -17,7 +17,7 @@ ROBOTS = Path(__file__).resolve().parents[1] / "config" / "robots"
 def test_caspr_robot_loads():
     r = load_robot("ipanema2_caspr")
     assert r.n_cables == 8 and r.base_anchors.shape == (8, 3) and r.platform_anchors.shape == (8, 3)
-    # CASPR IPAnema_2_cables.xml, set "original" (notes §1)
+    # CASPR IPAnema_2_cables.xml, set "original" (docs/design.md §3.1)
     np.testing.assert_array_equal(r.base_anchors[0], [-4.0, 3.0, 5.0])
     np.testing.assert_array_equal(r.base_anchors[6], [4.0, -3.0, 1.0])
     np.testing.assert_array_equal(r.platform_anchors[0], [-0.65, 0.125, 0.25])
@@ -27,7 +27,7 @@ def test_caspr_robot_loads():
 
 def test_wirex_robot_loads_with_measured_geometry():
     r = load_robot("ipanema2_wirex")
-    # WireX IPAnema2.wcrfx (notes §3)
+    # WireX IPAnema2.wcrfx (docs/design.md §3.1)
     np.testing.assert_array_equal(r.base_anchors[0], [-4.404953, 2.811320, 4.625939])
     np.testing.assert_array_equal(r.base_anchors[7], [-4.001850, -2.916926, 0.557049])
     np.testing.assert_array_equal(r.platform_anchors[1], [0.552, 0.125, -0.050])

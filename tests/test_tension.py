@@ -1,4 +1,4 @@
-"""Wrenches and tension distribution (eq. 2-5): known answers from notes §5 and hand-computed mechanics."""
+"""Wrenches and tension distribution (eq. 2-5): known answers (docs/design.md §3.3) and hand mechanics."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ def robot():
 
 @pytest.fixture(scope="module")
 def caspr10(robot):
-    """CASPR's own body and cable data (notes §1): 10 kg, COM (0, 0, 0.5), I = 1 kg m^2, 0-200 N."""
+    """CASPR's body and cable data (docs/design.md §3.1): 10 kg, COM (0, 0, 0.5), I = 1 kg m^2, 0-200 N."""
     return dataclasses.replace(
         robot, mass=10.0, com=np.array([0.0, 0.0, 0.5]), inertia=np.eye(3), f_min=0.0, f_max=200.0
     )
@@ -42,7 +42,7 @@ def test_closed_form_caspr_home_known_answer(caspr10):
     w = gravity_wrench(caspr10, q)
     f, ok = closed_form(caspr10, q, w, 0.0, 200.0)
     assert ok is True
-    # notes §5 (measured with an independent implementation): 135.96 x 4 (cables 1-4), 47.91 x 4 (5-8) N
+    # docs/design.md §3.3 (an independent implementation): 135.96 x 4 (cables 1-4), 47.91 x 4 (5-8) N
     np.testing.assert_allclose(f, [135.96] * 4 + [47.91] * 4, atol=0.01)
     assert np.linalg.norm(structure_matrix(caspr10, q) @ f + w) < 1e-9
     fi, oki = improved_closed_form(caspr10, q, w, 0.0, 200.0)
@@ -51,7 +51,7 @@ def test_closed_form_caspr_home_known_answer(caspr10):
 
 
 def test_feasibility_grid_known_counts(caspr10):
-    # notes §5: 15 x 11 x 9 grid, zero orientation, x +-3.5, y +-2.5, z 0.5-4.5, gravity, [0, 200] N
+    # docs/design.md §3.3: 15 x 11 x 9 grid, zero orientation, x +-3.5, y +-2.5, z 0.5-4.5, [0, 200] N
     x, y, z = np.meshgrid(np.linspace(-3.5, 3.5, 15), np.linspace(-2.5, 2.5, 11), np.linspace(0.5, 4.5, 9))
     grid = np.zeros((*x.shape, 6))
     grid[..., 0], grid[..., 1], grid[..., 2] = x, y, z
@@ -191,7 +191,7 @@ def test_dynamic_wrench_vs_momentum_rates(robot):
 
 
 def test_caspr_traj_1_known_counts(caspr10):
-    """notes §5: CASPR traj_1, quintic with component-wise Euler interpolation, 101 steps, [0, 200] N:
+    """docs/design.md §3.3: CASPR traj_1, quintic, component-wise Euler interpolation, 101 steps, [0, 200] N:
     CF infeasible at 28 steps (min -41.7, max 196.1 N), ICF at 9 steps, all t <= 0.08 s."""
     q0 = np.array([-2.0, -1.0, 4.0, 0.2, -0.4, 0.1])  # CASPR IPAnema_2_trajectories.xml, traj_1
     q1 = np.array([2.0, 1.0, 2.0, 0.3, 0.0, -0.2])

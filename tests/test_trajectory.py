@@ -1,4 +1,4 @@
-"""Trajectories: quintic profile, arcs, dwell paths, and the configured sets (DESIGN §3, paper §3.5/§4.1)."""
+"""Trajectories: quintic profile, arcs, dwells, the configured sets (docs/design.md §3.6, paper §3.5/§4.1)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 # Ablation: the other reading of IQL's beta (rlkit's exp(A / beta), beta a temperature) for the simulation
-# policies; the default is the IQL paper's inverse temperature exp(beta A) (DESIGN §3 "IQL").
+# policies; the default is the IQL paper's inverse temperature exp(beta A) (docs/design.md §3.9).
 # Partial config, deep-merged over a complete one; outputs go to their own outdir, so the base run stays:
 #   snakemake --cores 2 --configfile config/quick.yaml config/ablations/beta_temperature.yaml
 # The new outdir starts empty, so collection runs again there (same seeds -> same datasets); only the

@@ -50,7 +50,7 @@ cable:
   # usual rope). Effective axial stiffness of a braided 6 mm Dyneema rope: E_eff ~ 25 GPa on the
   # 28.3 mm^2 cross-section -> EA ~ 7e5 N (braided ropes are far softer than the fibre's ~110 GPa).
   stiffness: 7.0e+5                      # EA [N], nominal (what the controllers assume)
-  damping_ratio: 5.0e-4                  # DA = damping_ratio * EA  [N s]  (~5 % modal damping, notes/exudyn.md)
+  damping_ratio: 5.0e-4                  # DA = damping_ratio * EA  [N s]  (~5 % modal damping, docs/design.md §5)
   linear_density: 0.023                  # kg/m (WireX "weight 0.023"), used by the flexible (ANCF) mode
   bending_stiffness: 0.05                # EI [N m^2], braided rope (flexible mode only)
 
@@ -64,7 +64,7 @@ winch:
     integral_time: 0.05                  # s, integral action of the velocity loop (removes static load error)
   control_period: 0.002                  # s, PLC cycle (paper §3.1)
 
-# The plant's deviations from the nominal model above (DESIGN §3, "reality gap"). Each switchable alone.
+# The plant's deviations from the nominal model above (docs/design.md §3.5, "reality gap"). Each switchable alone.
 reality:
   seed: 7                                # draws the anchor calibration errors and sensor biases (fixed per robot)
   stiffness:                             # rope modulus known to ~15 %: braided Dyneema creeps and stiffens

@@ -73,7 +73,7 @@ cable:
   # usual rope). Effective axial stiffness of a braided 6 mm Dyneema rope: E_eff ~ 25 GPa on the
   # 28.3 mm^2 cross-section -> EA ~ 7e5 N (braided ropes are far softer than the fibre's ~110 GPa).
   stiffness: 7.0e+5                      # EA [N], nominal (what the controllers assume)
-  damping_ratio: 5.0e-4                  # DA = damping_ratio * EA  [N s]  (~5 % modal damping, notes/exudyn.md)
+  damping_ratio: 5.0e-4                  # DA = damping_ratio * EA  [N s]  (~5 % modal damping, docs/design.md §5)
   linear_density: 0.023                  # kg/m (WireX "weight 0.023"), used by the flexible (ANCF) mode
   bending_stiffness: 0.05                # EI [N m^2], braided rope (flexible mode only)
 
@@ -87,7 +87,7 @@ winch:
     integral_time: 0.05                  # s, integral action of the velocity loop (removes static load error)
   control_period: 0.002                  # s, PLC cycle (paper §3.1)
 
-# The lab plant's deviations from the nominal model above (DESIGN §3, "reality gap"), each switchable
+# The lab plant's deviations from the nominal model above (docs/design.md §3.5, "reality gap"), each switchable
 # alone. Distinct from ipanema2_caspr's simulation gap: a real, heavily loaded robot whose end error is
 # dominated by STATIC, position-dependent errors (elasticity under load, drum / rope-layer scale, anchor
 # calibration, pulleys), not by servo lag. Test-line end error [mm], open loop, with ONE gap on (the nominal

@@ -1,4 +1,4 @@
-"""Flexible-cable plant: each cable a chain of 3-D ANCF cable elements (validation mode, notes/exudyn.md §0).
+"""Flexible-cable plant: each cable a chain of 3-D ANCF cable elements (validation mode, docs/design.md §5).
 
 Same platform, sensors and command interface as :class:`cdprl.plant.ElasticPlant` (a subclass); only the
 cables and the winch drives differ.
@@ -8,11 +8,11 @@ Cable i (SI units):
 * ``n_elements`` ``ObjectANCFCable`` elements (``NodePointSlope1`` nodes) along the straight line from the
   base anchor a_i to the platform anchor at the start pose; reference length L_ref,i (that line's length);
 * first node held at a_i by a ``SphericalJoint`` to the ground (slope free), last node joined to the platform
-  anchor b_i by a ``SphericalJoint`` (notes: a penalty link of 1e7 N/m diverges in GA at 2 ms);
+  anchor b_i by a ``SphericalJoint`` (a penalty link of 1e7 N/m diverges in GA at 2 ms, docs/design.md §5);
 * mass per length rho A = ``robot.cable.linear_density`` (gravity on the cable: sag), bending stiffness
   EI = ``robot.cable.bending_stiffness``;
 * reeling: ANCF has no winch coordinate, so the unstretched length L0 = L_ref_pulley + u enters through the
-  reference axial strain and a rescaled axial stiffness / damping (notes §0, pitfall 7):
+  reference axial strain and a rescaled axial stiffness / damping (docs/design.md §5):
 
       eps0 = L0 / L_ref - 1 + (DA / EA) dL0/dt / L_ref,   EA' = EA L_ref / L0,   DA' = DA L_ref / L0,
 
@@ -21,7 +21,7 @@ Cable i (SI units):
   mass stays rho A L_ref (not updated while reeling).  eps0 and EA' are updated every integration step
   (pre-step hook); DA' once per chunk, for the chunk's mid-point length (it changes by < 1 % within a
   chunk, i.e. < 0.01 N of damping force).
-* ANCF cables are **not** tension-only: a slack cable transmits compression (notes §4).
+* ANCF cables are **not** tension-only: a slack cable transmits compression (docs/design.md §5).
 * tension readout: the axial force of the last element at the platform end (+ sensor noise / bias).
 
 What differs from the elastic plant's drive (simplified servo): the paid-out length u is kinematic, not a
@@ -149,7 +149,7 @@ class FlexiblePlant(ElasticPlant):
         self._le = self.span / n_el
 
     def _settings(self) -> exu.SimulationSettings:
-        """As the elastic plant, with the sparse solver (2-3x faster than dense for ANCF, notes pitfall 7)."""
+        """As the elastic plant, with the sparse solver (2-3x faster than dense here; docs/design.md §5)."""
         s = super()._settings()
         s.linearSolver.solverType = exu.LinearSolverType.EigenSparse
         return s

@@ -1,4 +1,4 @@
-"""Behaviour-policy data collection (paper §3.5): episodes -> offline-RL transitions (DESIGN §4 format).
+"""Behaviour-policy data collection (paper §3.5): episodes -> offline-RL transitions (docs/design.md §4.2).
 
 Episode e of a dataset is (training trajectory i, repeat j); its random stream is
 SeedSequence([seed, kind, i, j]), so the data do not depend on how episodes are split into shards.

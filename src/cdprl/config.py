@@ -1,6 +1,6 @@
 """Workflow configuration: load, fill defaults, validate (JSON Schema 2020-12), cross-check.
 
-The schema is ``workflow/schemas/config.schema.yaml`` (DESIGN §4 "Config"); every object in it is closed,
+The schema is ``workflow/schemas/config.schema.yaml`` (docs/design.md §4.1); every object in it is closed,
 so a misspelt key is an error, and ``default:`` values are filled in.  Any problem raises
 :class:`ConfigError` with ONE line naming the source, the key path and the problem, e.g.::
 

@@ -1,4 +1,4 @@
-"""The offline-RL dataset file (HDF5, DESIGN §4): write, read with validation, merge.
+"""The offline-RL dataset file (HDF5, docs/design.md §4.2): write, read with validation, merge.
 
 Layout (D4RL-style, readable by h5py-based offline-RL libraries with no conversion code of ours)::
 
@@ -60,7 +60,7 @@ REQUIRED_ATTRS: tuple[str, ...] = (
     "action_scale_m",
 )
 JSON_ATTRS: tuple[str, ...] = ("config", "packages", "reward_transform")
-# DESIGN §3: |act| < 0.3 mm per axis is mapped to [-1, 1].
+# docs/design.md §3.8: |act| < 0.3 mm per axis is mapped to [-1, 1].
 DEFAULT_ACTION_SCALE_M = 3e-4
 _DTYPES = {
     "observations": np.float32,

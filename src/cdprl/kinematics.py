@@ -317,8 +317,8 @@ def forward_kinematics(
 ) -> np.ndarray | tuple[np.ndarray, dict[str, Any]]:
     """Forward kinematics: cable lengths (..., m) [m] -> poses (..., 6) [m, rad], inverting eq. 1.
 
-    Minimises sum_i (l_i(q)^2 - lhat_i^2)^2 (squared residuals, notes §4) by a Levenberg-Marquardt run
-    vectorised over all samples (batched 6x6 solves, per-sample damping), with the analytic Jacobian of
+    Minimises sum_i (l_i(q)^2 - lhat_i^2)^2 (squared residuals, docs/design.md §3.2) by a Levenberg-Marquardt
+    run vectorised over all samples (batched 6x6 solves, per-sample damping), with the analytic Jacobian of
     the squared residuals.
 
     ``initial_pose`` (broadcastable to (..., 6)) warm-starts every sample (e.g. the previous pose of a

@@ -341,13 +341,13 @@ class ElasticPlant:
         return np.asarray(mbs.systemData.GetNodeLTGODE2(self._n_drive_node)[: self.robot.n_cables], dtype=int)
 
     def _settings(self) -> exu.SimulationSettings:
-        """Solver settings: generalized-alpha, modified Newton, tolerances of notes/exudyn.md pitfall 1."""
+        """Solver settings: generalized-alpha, modified Newton, tolerances of docs/design.md §5."""
         s = exu.SimulationSettings()
         ti = s.timeIntegration
         ti.numberOfSteps = 1
         ti.endTime = self.dt
         ti.verboseMode = 0
-        # notes/exudyn.md pitfall 1: 1e-10 fails at kN forces.  Against 1e-10 / 1e-8 these change the test
+        # docs/design.md §5: 1e-10 fails at kN forces.  Against 1e-10 / 1e-8 these change the test
         # line and the fastest training circle by < 1e-5 mm and < 0.001 N (2 ms steps) and save ~30 % of the
         # Newton iterations; 1e-4 / 1e-3 saves more but lets a 10 ms-step run overshoot by 6 mm
         ti.newton.relativeTolerance = 1e-5

@@ -1,8 +1,8 @@
 """Deterministic matplotlib: one fixed style and a save helper giving byte-identical PNG and PDF files.
 
 Importing this module selects the Agg backend and applies :data:`STYLE` over matplotlib's built-in defaults
-(a user's matplotlibrc is ignored).  Settings that make output reproducible (project notes on Snakemake
-§7, verified with matplotlib 3.11.2): Agg; ``svg.hashsalt`` fixed, ``svg.fonttype = none``,
+(a user's matplotlibrc is ignored).  Settings that make output reproducible (docs/design.md
+§4.5, verified with matplotlib 3.11.2): Agg; ``svg.hashsalt`` fixed, ``svg.fonttype = none``,
 ``pdf.fonttype = 42``; metadata without software version or date (PNG ``Software``; PDF ``CreationDate``,
 ``Creator``, ``Producer``; SVG ``Date``, ``Creator``); fixed figure size and dpi; DejaVu Sans (shipped
 with matplotlib).  Draw nothing time- or host-dependent.

@@ -1,4 +1,4 @@
-"""Trained policies on disk (DESIGN §4): safetensors weights + JSON sidecar; load, act, export.
+"""Trained policies on disk (docs/design.md §4.3): safetensors weights + JSON sidecar; load, act, export.
 
 Directory layout: ``policy.safetensors`` (weights, never pickle) and ``policy.json`` (architecture,
 observation normalisation, action scale in metres, full training config, dataset hash, reward transforms).
@@ -160,7 +160,7 @@ class Policy:
         return self.module.inputs(torch.from_numpy(obs)).numpy()
 
     def compensation_m(self, obs: np.ndarray) -> np.ndarray:
-        """Position compensation in metres, act(obs) · action_scale_m (DESIGN §3: |act| < 0.3 mm)."""
+        """Compensation in metres, act(obs) · action_scale_m (docs/design.md §3.8: |act| < 0.3 mm)."""
         return self.act(obs).astype(np.float64) * self.action_scale_m
 
 

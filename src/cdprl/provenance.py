@@ -1,6 +1,6 @@
-"""Provenance sidecars: what produced a result file (DESIGN §4 "Every result file records the config subset").
+"""Provenance sidecars: what produced a result file (docs/design.md §4.7).
 
-One JSON sidecar per result (``X.prov.json`` beside ``X``), layout as in the project's Snakemake notes §8::
+One JSON sidecar per result (``X.prov.json`` beside ``X``), layout (docs/design.md §4.7)::
 
     {"rule": "robot", "params": {...}, "config_md5": "...", "git_commit": "...", "git_dirty": false,
      "inputs": {"path": "<sha256>"}, "packages": {"numpy": "2.4.6", ...}, "python": "3.11.7",

@@ -1,4 +1,4 @@
-"""The reality gap: how the plant differs from the nominal model the controllers use (DESIGN §3).
+"""The reality gap: how the plant differs from the nominal model the controllers use (docs/design.md §3.5).
 
 A robot YAML's ``reality`` section lists each difference with its magnitude; every one can be switched off
 alone (``enabled: false`` in the YAML, or ``switch_off`` here), which is how the gap table of the README is

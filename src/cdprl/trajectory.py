@@ -9,9 +9,9 @@ components with the same s(τ) (component-wise, CASPR's ``quintic_spline_traject
 moves the position on a circle and keeps the orientation fixed.  A :class:`Trajectory` is a sequence of
 segments (lines, arcs, dwells); :func:`sample` turns it into arrays at a fixed time step.
 
-:func:`trajectory_sets` builds every named trajectory of the configuration (DESIGN §3, paper §3.5/§4.1):
-linear and circular training/validation sets for the simulation, the five experiment paths and the test
-line.  All geometry is RELATIVE to the robot's ``home`` pose; every number comes from the config.
+:func:`trajectory_sets` builds every named trajectory of the configuration (docs/design.md §3.6, paper
+§3.5/§4.1): linear and circular training/validation sets for the simulation, the five experiment paths
+and the test line.  All geometry is RELATIVE to the robot's ``home`` pose; every number comes from the config.
 """
 
 from __future__ import annotations

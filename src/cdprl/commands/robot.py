@@ -3,8 +3,9 @@
 For each trajectory on the robot that runs it — simulation robot (``robot``): the linear and circular sets,
 sampled at their ``collect.<kind>.dt_dynamics``; lab robot (``lab_robot``): the experiment paths and the
 test line, sampled at ``collect.experiment.dt_plc`` — the external wrench of the reference motion
-(:func:`cdprl.tension.dynamic_wrench`: inertia, Coriolis and gravity, DESIGN §3) is distributed with the
-closed form (eq. 2-5) and the improved closed form at every sample, within the robot's [f_min, f_max].
+(:func:`cdprl.tension.dynamic_wrench`: inertia, Coriolis and gravity, docs/design.md §3.3) is distributed
+with the closed form (eq. 2-5) and the improved closed form at every sample, within the robot's
+[f_min, f_max].
 
 Writes ``OUT/feasibility.json`` (per robot, per trajectory and method: feasible, number of infeasible
 samples, first infeasible time, min/max tension and where) and ``OUT/feasibility.prov.json``; with

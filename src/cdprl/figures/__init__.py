@@ -1,4 +1,4 @@
-"""Figures of the paper, each drawn from a data file (CSV/JSON) written beside it (DESIGN §4 "Figures").
+"""Figures of the paper, each drawn from a data file (CSV/JSON) written beside it (docs/design.md §4.5).
 
 Every module ``cdprl.figures.NAME`` exposes ``plot(data_path) -> Figure``; :func:`render` draws one and
 saves PNG + PDF deterministically (:mod:`cdprl.plotting`).  Command line (used by the workflow rules)::

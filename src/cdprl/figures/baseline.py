@@ -1,6 +1,6 @@
 """Figure-match check against committed baselines, and the command that regenerates them ("bless").
 
-Three layers (project notes on Snakemake §7):
+Three layers (docs/design.md §4.5):
 
 1. **Data** (primary gate): every figure/table data file of a run (``figures/*.csv``, ``figures/*.json``
    without ``*.prov.json``, ``tables/*.csv``) against ``<baseline>/<same path>``: same header/keys and

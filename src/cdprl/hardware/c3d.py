@@ -2,7 +2,7 @@
 
 ezc3d gives ``data.points`` as (4, n_markers, n_frames) in POINT:UNITS (usually mm) and the residuals in
 ``data.meta_points.residuals`` (1, n_markers, n_frames); a residual < 0 marks an invalid (occluded) point,
-which some readers return as a stale coordinate rather than NaN (hardware notes §5, measured), so the
+which some readers return as a stale coordinate rather than NaN (docs/design.md §6, measured), so the
 mask is applied explicitly. ``header.points.first_frame`` is 0-based.
 """
 

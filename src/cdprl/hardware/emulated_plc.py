@@ -1,8 +1,8 @@
 """An emulated TwinCAT PLC: a :class:`PlantStepper` behind a 2 ms task, served over real ADS (loopback).
 
 The server is pyads' ``AdsTestServer`` with an ``AdvancedHandler`` holding every symbol of
-:class:`PlcSymbols` (an unregistered name would otherwise kill the server's client thread: hardware notes
-§3 pitfall 2). The handler subclass adds what a real TwinCAT runtime does and the stock test server does not:
+:class:`PlcSymbols` (an unregistered name would otherwise kill the server's client thread: docs/design.md
+§6). The handler subclass adds what a real TwinCAT runtime does and the stock test server does not:
 
 * sum read/write sub-requests addressed by handle (``ADSIGRP_SYM_VALBYHND``);
 * every ADS request is served atomically with respect to a PLC cycle (one lock shared with the task);

@@ -1,7 +1,7 @@
 """Timeline matching between the PLC log and the motion-capture log (paper §3.3/§4.2).
 
-The two logs run on different computers' clocks. The paper's method (numbers as measured in the project's
-hardware notes §6):
+The two logs run on different computers' clocks. The paper's method (numbers as measured, docs/design.md
+§6):
 
 1. c1 = first PLC time with |p - p0| > 0.15 mm; the reference is the PLC position on a 2 ms grid over
    [c1, c1 + 1 s].

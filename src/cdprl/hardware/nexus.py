@@ -1,7 +1,7 @@
 """Vicon Nexus CSV exports ("Trajectories", "Segments"): read and write.
 
 Layout (Nexus "Export CSV"; reference readers PaulT95/Import_Vicon_Data ``Python/Vicon_Read_File.py``,
-AG6GR/Vicon_CSV; summary in the project's hardware notes §5). Sections (``Devices``, ``Joints``,
+AG6GR/Vicon_CSV; summary in docs/design.md §6). Sections (``Devices``, ``Joints``,
 ``Model Outputs``, ``Segments``, ``Trajectories``) are separated by blank lines; each is::
 
     Trajectories

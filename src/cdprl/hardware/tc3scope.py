@@ -1,7 +1,7 @@
 """TwinCAT 3 Scope View "Export to CSV" files: read and write the real layout.
 
 Layout (Beckhoff TE13xx Scope View manual, "Export to CSV"; real exports e.g. pytcs
-``tests/data/tc3_scope_3_4_3145_3-*.csv``; summary in the project's hardware notes §4)::
+``tests/data/tc3_scope_3_4_3145_3-*.csv``; summary in docs/design.md §6)::
 
     Name<S>EXPORTNAME
     File<S>PATH

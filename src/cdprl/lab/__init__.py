@@ -6,7 +6,7 @@ experiment dataset and the test-line evaluation.
   all on one virtual clock (deterministic);
 * :mod:`cdprl.lab.recordings` — the per-episode files in the real layouts (TwinCAT Scope CSV, Vicon Nexus
   CSV, the policy-loop log) and the folder layout a lab drops its own logs into (``lab.replay_dir``);
-* :mod:`cdprl.lab.build` — timeline matching (§4.2) and the experiment dataset (DESIGN §4);
+* :mod:`cdprl.lab.build` — timeline matching (§4.2) and the experiment dataset (docs/design.md §4.2);
 * :mod:`cdprl.lab.testline` — the test line (0,0,0) -> (0.5, 1, 1) m under open loop, open loop with the
   tension-distribution form and DRL, with the position estimates of Fig. 11.
 """

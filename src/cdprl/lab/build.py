@@ -1,4 +1,4 @@
-"""``cdprl lab dataset``: recordings -> timeline matching (§4.2) -> the experiment dataset (DESIGN §4).
+"""``cdprl lab dataset``: recordings -> timeline matching (paper §4.2) -> the dataset (docs/design.md §4.2).
 
 Per episode folder (layout in :mod:`cdprl.lab.recordings`): the Scope log's reference position and the
 Vicon log are matched (:func:`cdprl.hardware.match.match_timelines`: onset c_1 at 0.15 mm, search
