@@ -152,13 +152,16 @@ def test_a_second_live_loop_on_the_same_plc_is_refused(tmp_path, monkeypatch):
         ):
             first = LiveLoop(a, lambda obs: np.full(3, 1e-5), observation=plant_observation())
             out: list = []
-            th = threading.Thread(target=lambda: out.append(first.run(15)))
+            th = threading.Thread(target=lambda: out.append(first.run(50)))  # 2 s of 40 ms cycles
             th.start()
-            time.sleep(0.2)
+            deadline = time.monotonic() + 30.0  # wait for the first loop's lock, not a fixed time
+            while not any(f.stat().st_size for f in tmp_path.glob("plc-*.lock")):
+                assert time.monotonic() < deadline, "the first live loop never took the PLC lock"
+                time.sleep(0.005)
             with pytest.raises(SafetyError, match=r"another live loop is driving it"):
                 LiveLoop(b, lambda obs: np.full(3, 1e-5), observation=plant_observation()).run(3)
             th.join()
-            assert not out[0].stopped and len(out[0].records) == 15
+            assert not out[0].stopped and len(out[0].records) == 50
             assert (
                 not LiveLoop(b, lambda obs: np.zeros(3), observation=plant_observation()).run(2).stopped
             )  # released after the first
