@@ -130,3 +130,28 @@ rows:
       more episodes of the same per-episode exploration add no within-state contrast (the paper-scale
       single seed ended at 26.9 mm): as H0 or worse
     end_ratio: [1.0, 1.9]
+  - id: H7
+    overlay: config/designs/gain_velocity.yaml
+    change: >-
+      gain head: the policy's mean is a per-axis gain (|g| <= 0.05, a function of the reference position
+      at completion) times the commanded displacement xyz_delta; critics read that position and
+      xyz_delta (as H6-xyz)
+    prediction: >-
+      written after H6-dirs: the compensation is zero at rest and linear in the motion, so nothing
+      integrates a per-cycle bias and an unseen direction of motion needs no extrapolation; the critics
+      rank the episodes' m (H1b/H6-xyz diagnosis), and beta 5 moves the weighted m only part of the way
+      from the behaviour's mean (0) towards m*: the calibrated sign on every axis, 0.3-0.8 of open loop
+    end_ratio: [0.3, 0.8]
+  - id: H7-ctrl
+    overlay: config/ablations/h7_gain_critics_all.yaml
+    change: as H7, but the critics see the whole 30-value state (as H0)
+    prediction: >-
+      the critics read m again (advantages ~ 0), so the gain is the behaviour's average m (~ 0): about
+      open loop, no longer worse than it (the gain head removes the drift, not the missing signal)
+    end_ratio: [0.85, 1.15]
+  - id: H7-beta20
+    overlay: config/ablations/h7_gain_beta20.yaml
+    change: as H7 with beta 20
+    prediction: >-
+      sharper weights move the gain further towards m*: below H7, 0.15-0.6 of open loop
+    end_ratio: [0.15, 0.6]

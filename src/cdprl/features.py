@@ -42,6 +42,7 @@ __all__ = [
     "derived_map",
     "extend",
     "extended_dim",
+    "feature_columns",
     "feature_map",
 ]
 
@@ -76,6 +77,7 @@ def _xyz_delta(obs_dim: int, robot: Robot | None = None) -> np.ndarray:
 
 
 FEATURES = {"enc_delta": _enc_delta, "xyz_delta": _xyz_delta}
+_WIDTHS = {"enc_delta": _cables, "xyz_delta": lambda obs_dim: 3}  # columns of each feature
 ROBOT_FEATURES = frozenset({"xyz_delta"})  # features that need the robot model
 
 
@@ -93,6 +95,15 @@ def derived_map(obs_dim: int, names, robot: Robot | None = None) -> np.ndarray:
     """D (obs_dim, k): the derived features ``names`` are obs @ D (k = 0 when ``names`` is empty)."""
     blocks = [FEATURES[n](obs_dim, robot) for n in _check(names)]
     return np.hstack(blocks) if blocks else np.zeros((obs_dim, 0))
+
+
+def feature_columns(obs_dim: int, names, name: str) -> list[int]:
+    """Columns of the derived feature ``name`` in the extended observation [obs | features ``names``]."""
+    names = _check(names)
+    if name not in names:
+        raise CdprlError(f"obs_features: '{name}' is not among the derived features {list(names)}")
+    start = obs_dim + sum(_WIDTHS[n](obs_dim) for n in names[: names.index(name)])
+    return list(range(start, start + _WIDTHS[name](obs_dim)))
 
 
 def feature_map(obs_dim: int, derived: np.ndarray) -> np.ndarray:

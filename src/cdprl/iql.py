@@ -76,6 +76,12 @@ class IQLConfig:
     # derived features appended to the observation before normalisation (cdprl.features, e.g. "enc_delta");
     # actor_exclude_obs / critic_exclude_obs index into the extended vector
     obs_features: tuple[str, ...] = ()
+    # gain head (a design beyond the paper, docs/design.md §5): with a derived feature u of act_dim columns
+    # named here (e.g. "xyz_delta", the commanded displacement over the last cycle [m]), the policy's mean
+    # is actor_gain_max tanh(f(s)) ⊙ u / action bound: a per-axis gain on the motion, so the compensation
+    # is proportional to the motion and zero at rest, as eq. (15)'s act_j = m_j dx_j is
+    actor_gain: str | None = None
+    actor_gain_max: float = 0.05  # bound of the gain |g_j| (dimensionless; eq. 15's m_j is on m_range)
     # data
     normalize_observations: bool = True  # mean/std of the dataset observations, std + eps (1 if std < eps)
     obs_norm_eps: float = 1e-3
@@ -109,7 +115,7 @@ class IQLConfig:
             raise bad("target_tau", "must be in [0, 1]")
         if not 0 <= self.discount <= 1:
             raise bad("discount", "must be in [0, 1]")
-        for name in ("beta", "exp_adv_clip", "policy_lr", "value_lr", "obs_norm_eps"):
+        for name in ("beta", "exp_adv_clip", "policy_lr", "value_lr", "obs_norm_eps", "actor_gain_max"):
             if not getattr(self, name) > 0:
                 raise bad(name, "must be > 0")
         if not self.hidden or min(self.hidden) < 1:
@@ -120,6 +126,8 @@ class IQLConfig:
         unknown = [n for n in self.obs_features if n not in FEATURES]
         if unknown:
             raise bad("obs_features", f"unknown feature '{unknown[0]}' (choose from {sorted(FEATURES)})")
+        if self.actor_gain is not None and self.actor_gain not in self.obs_features:
+            raise bad("actor_gain", f"must be one of obs_features {list(self.obs_features)}")
         if self.reward_transform is not None and len(self.reward_transform) != 2:
             raise bad("reward_transform", "must be (scale, shift) or None")
 
@@ -300,9 +308,10 @@ class MLP(nn.Module):
 
 
 class GaussianPolicy(nn.Module):
-    """π(a|s) = N(tanh(f(s)), diag(σ²)), log σ a free vector clamped to [min, max] (no tanh Jacobian).
+    """π(a|s) = N(μ(s), diag(σ²)), μ = tanh(f(s)) (or tanh(f(s)) ⊙ u with a gain input u,
+    IQLConfig.actor_gain), log σ a free vector clamped to [min, max] (no tanh Jacobian).
 
-    ``forward`` returns the mean action in [−1, 1], the evaluation action (paper §3.4).
+    ``forward`` returns the mean action μ, the evaluation action (paper §3.4).
     """
 
     def __init__(
@@ -313,13 +322,15 @@ class GaussianPolicy(nn.Module):
         self.log_std = nn.Parameter(torch.zeros(act_dim))
         self.log_std_min, self.log_std_max = (float(x) for x in log_std_range)
 
-    def forward(self, obs: Tensor) -> Tensor:
-        return torch.tanh(self.net(obs))
+    def forward(self, obs: Tensor, gain: Tensor | None = None) -> Tensor:
+        """μ for network inputs (B, n_in); ``gain`` (B, act_dim): the gain head's u (IQL.actor_gain_input)."""
+        t = torch.tanh(self.net(obs))
+        return t if gain is None else t * gain
 
-    def log_prob(self, obs: Tensor, act: Tensor) -> Tensor:
+    def log_prob(self, obs: Tensor, act: Tensor, gain: Tensor | None = None) -> Tensor:
         """log π(a|s) summed over action dimensions, shape (B,)."""
         log_std = self.log_std.clamp(self.log_std_min, self.log_std_max)
-        return gaussian_log_prob(act, self(obs).float(), log_std)[0]
+        return gaussian_log_prob(act, self(obs, gain).float(), log_std)[0]
 
 
 class EnsembleLinear(nn.Module):
@@ -417,13 +428,36 @@ def adam_step(opt: torch.optim.Adam, grads: list[Tensor]) -> None:
 # ------------------------------------------------------------------------------------------ algorithm
 
 
+@dataclass(frozen=True)
+class ActorGain:
+    """Where the gain head's u comes from: u = s[:, columns] / action_scale_m, s the raw (extended)
+    observation, so u is the feature in action bounds (IQLConfig.actor_gain)."""
+
+    columns: tuple[int, ...]  # act_dim columns of the extended observation
+    action_scale_m: float  # the action bound [m]
+
+
 class IQL:
-    """The three IQL updates on a GaussianPolicy, a TwinQ (+ frozen target copy) and a ValueFunction."""
+    """The three IQL updates on a GaussianPolicy, a TwinQ (+ frozen target copy) and a ValueFunction.
+
+    ``gain``: the gain head's input, required exactly when ``config.actor_gain`` is set.
+    """
 
     def __init__(
-        self, obs_dim: int, act_dim: int, config: IQLConfig, obs_mean: Tensor | None = None, obs_std=None
+        self,
+        obs_dim: int,
+        act_dim: int,
+        config: IQLConfig,
+        obs_mean: Tensor | None = None,
+        obs_std=None,
+        gain: ActorGain | None = None,
     ) -> None:
         config.validate()
+        if (gain is None) != (config.actor_gain is None):
+            raise CdprlError(f"IQL: actor_gain {config.actor_gain!r} needs its ActorGain (got {gain!r})")
+        if gain is not None and (len(gain.columns) != act_dim or not gain.action_scale_m > 0):
+            raise CdprlError(f"IQL: {gain} must name {act_dim} columns and a positive action scale")
+        self.gain = gain
         self.config, self.obs_dim, self.act_dim = config, obs_dim, act_dim
         gen = torch.Generator().manual_seed(config.seed)
         h = tuple(config.hidden)
@@ -451,6 +485,14 @@ class IQL:
 
     def _v(self, obs: Tensor, cache: list | None = None) -> Tensor:
         return _forward(self._views["v"], obs, cache)[0, :, 0]
+
+    def actor_gain_input(self, obs: Tensor) -> Tensor | None:
+        """The gain head's g_max u (B, act_dim) for normalised observations (B, obs_dim); None without one."""
+        if self.gain is None:
+            return None
+        idx = torch.tensor(self.gain.columns, dtype=torch.long)
+        raw = obs.index_select(1, idx) * self.obs_std[idx] + self.obs_mean[idx]
+        return raw * (self.config.actor_gain_max / self.gain.action_scale_m)
 
     # --- the three losses (the shared loss functions; hand-written gradients) --------------------------
     @torch.no_grad()
@@ -481,10 +523,12 @@ class IQL:
         """One Adam step on L_π = −E[w(A) log π(a|s)] with detached weights; returns (loss, weights)."""
         c, pi = self.config, self.actor
         w = advantage_weights(adv.detach(), c.beta, c.beta_convention, c.exp_adv_clip)
+        gain = self.actor_gain_input(obs)
         if len(self.actor_columns) < self.obs_dim:
             obs = obs.index_select(1, self._actor_idx)
         cache: list = []
-        mean = torch.tanh(_forward(self._views["actor"], obs, cache)[0])
+        t = torch.tanh(_forward(self._views["actor"], obs, cache)[0])
+        mean = t if gain is None else t * gain
         log_std = pi.log_std.detach()
         ls = log_std.clamp(pi.log_std_min, pi.log_std_max)
         logp, z = gaussian_log_prob(act, mean, ls)
@@ -492,7 +536,9 @@ class IQL:
         g = w.mul(-1.0 / w.shape[0]).unsqueeze(-1)  # dL/dlogπ, (B, 1)
         d_ls = (g * (z.square() - 1.0)).sum(0)
         d_log_std = d_ls * ((log_std >= pi.log_std_min) & (log_std <= pi.log_std_max))
-        d_f = (g * z * torch.exp(-ls)) * (1.0 - mean.square())  # through tanh
+        d_f = (g * z * torch.exp(-ls)) * (1.0 - t.square())  # through tanh
+        if gain is not None:
+            d_f = d_f * gain  # through μ = tanh(f) ⊙ g_max u
         grads = pi.net.grads(_backward(self._views["actor"], cache, d_f.unsqueeze(0)))
         adam_step(self.actor_opt, [d_log_std, *grads])  # parameters(): log_std first
         return loss, w

@@ -39,6 +39,7 @@ class ReferenceIQL:
     def __init__(self, iql: IQL) -> None:
         c = self.config = iql.config
         self.actor, self.q, self.q_target, self.v = iql.actor, iql.q, iql.q_target, iql.v
+        self.gain_input = iql.actor_gain_input  # the gain head's input (None without one)
         self.critic_inputs = iql.critic_inputs
         cols = iql.actor_columns  # the observation columns the policy reads
         self.actor_idx = torch.tensor(cols, dtype=torch.long) if len(cols) < iql.obs_dim else None
@@ -82,7 +83,7 @@ class ReferenceIQL:
         if policy_step:  # 4
             w = advantage_weights(q_bar - v, c.beta, c.beta_convention, c.exp_adv_clip)
             pi_obs = obs_all if self.actor_idx is None else obs_all.index_select(1, self.actor_idx)
-            pi_loss = awr_loss(self.actor.log_prob(pi_obs, act), w)
+            pi_loss = awr_loss(self.actor.log_prob(pi_obs, act, self.gain_input(obs_all)), w)
             self._minimise(self.actor_opt, pi_loss)
             out["policy_loss"], out["weight_mean"] = pi_loss.detach(), w.mean()
         y = rew + c.discount * mask * next_v

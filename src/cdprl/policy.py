@@ -10,6 +10,12 @@ The deployed function is the Gaussian policy's mean (paper §3.4: evaluation use
 reads (IQLConfig.actor_exclude_obs); callers always pass the whole observation (``obs_dim`` values). With
 ``architecture.obs_features`` (derived features, :mod:`cdprl.features`) ``s`` is the extended observation
 obs @ M and ``cols`` index into it.
+With ``architecture.gain`` {feature, columns, max} (the gain head, IQLConfig.actor_gain) the network
+gives a per-axis gain on the motion, and the deployed action is
+
+    a = clip(max · tanh(MLP(...)) ⊙ s_ext[gain columns] / action_scale_m, −1, 1),
+
+s_ext the extended observation (the feature in metres): a compensation proportional to the motion.
 ``architecture.has_log_std`` (default true) says whether the weights carry the state-independent ``log_std``
 of a Gaussian policy; a deterministic actor, or one whose std depends on the state, has none.
 """
@@ -50,6 +56,7 @@ class DeterministicActor(nn.Module):
         hidden: tuple[int, ...],
         columns: list[int] | None = None,
         derived: np.ndarray | None = None,
+        gain_map: np.ndarray | None = None,
     ) -> None:
         super().__init__()
         cols = list(range(obs_dim)) if columns is None else [int(c) for c in columns]
@@ -64,6 +71,9 @@ class DeterministicActor(nn.Module):
             self.register_buffer("in_map", m, persistent=False)
         self.select = n_in < obs_dim and not self.features
         self.register_buffer("columns", torch.tensor(cols, dtype=torch.long), persistent=False)
+        self.gain = gain_map is not None  # gain head: the action is tanh(f) ⊙ (obs @ gain_map), clipped
+        if self.gain:
+            self.register_buffer("gain_map", torch.from_numpy(np.asarray(gain_map)).float(), persistent=False)
 
     def inputs(self, obs: Tensor) -> Tensor:
         """Raw observations (N, obs_dim) → the network's normalised input (N, n_in)."""
@@ -77,7 +87,24 @@ class DeterministicActor(nn.Module):
         x = self.inputs(obs)
         for layer in self.layers[:-1]:
             x = torch.relu(layer(x))
-        return torch.tanh(self.layers[-1](x))
+        t = torch.tanh(self.layers[-1](x))
+        return (t * (obs @ self.gain_map)).clamp(-1.0, 1.0) if self.gain else t
+
+
+def gain_map(arch: dict[str, Any], action_scale_m: float) -> np.ndarray | None:
+    """(obs_dim, act_dim) map of the raw observation to the gain head's max · u (``architecture.gain``),
+    validated; None without a gain head."""
+    gain = arch.get("gain")
+    if gain is None:
+        return None
+    obs_dim, act_dim, d = int(arch["obs_dim"]), int(arch["act_dim"]), arch_map(arch)
+    cols = [int(c) for c in gain.get("columns", [])] if isinstance(gain, dict) else []
+    g_max = gain.get("max") if isinstance(gain, dict) else None
+    if d is None or len(cols) != act_dim or not all(obs_dim <= c < extended_dim(obs_dim, d) for c in cols):
+        raise CdprlError(f"policy: gain columns {cols} must be {act_dim} derived-feature columns")
+    if not isinstance(g_max, int | float) or not g_max > 0 or not action_scale_m > 0:
+        raise CdprlError(f"policy: gain max {g_max!r} and action_scale_m {action_scale_m!r} must be > 0")
+    return feature_map(obs_dim, d)[:, cols] * (float(g_max) / action_scale_m)
 
 
 def expected_shapes(arch: dict[str, Any]) -> dict[str, list[int]]:
@@ -232,12 +259,13 @@ def load_policy(path: str | os.PathLike) -> Policy:
     try:
         cols = input_columns(arch)
         has_log_std(arch)
+        gains = gain_map(arch, float(meta["action_scale_m"]))
     except CdprlError as exc:
         raise CdprlError(f"{side}: {exc}") from None
     check_shapes(weights, tensors, expected_shapes(arch))
     feats = arch_map(arch)
     module = DeterministicActor(
-        int(arch["obs_dim"]), int(arch["act_dim"]), tuple(arch["hidden"]), cols, feats
+        int(arch["obs_dim"]), int(arch["act_dim"]), tuple(arch["hidden"]), cols, feats, gains
     )
     module.load_state_dict({k: v for k, v in tensors.items() if k != "log_std"})
     module.eval()
@@ -265,8 +293,8 @@ def export_torchscript(policy: Policy, path: str | os.PathLike) -> Path:
 
 
 def export_onnx(policy: Policy, path: str | os.PathLike, opset: int = 17) -> Path:
-    """ONNX graph, node by node: [Gather | MatMul (features)], Sub, Div, (Gemm, Relu)*, Gemm, Tanh;
-    input "obs" [N, obs_dim]."""
+    """ONNX graph, node by node: [Gather | MatMul (features)], Sub, Div, (Gemm, Relu)*, Gemm, Tanh
+    [, MatMul, Mul, Clip (gain head)]; input "obs" [N, obs_dim]."""
     import onnx
     from onnx import TensorProto, helper, numpy_helper
 
@@ -298,7 +326,20 @@ def export_onnx(policy: Policy, path: str | os.PathLike, opset: int = 17) -> Pat
         if i < n_layers - 1:
             nodes.append(helper.make_node("Relu", [x], [f"h{i + 1}"]))
             x = f"h{i + 1}"
-    nodes.append(helper.make_node("Tanh", [x], ["action"]))
+    if policy.module.gain:
+        inits += [
+            numpy_helper.from_array(policy.module.gain_map.numpy(), "gain_map"),
+            numpy_helper.from_array(np.float32(-1.0), "lo"),
+            numpy_helper.from_array(np.float32(1.0), "hi"),
+        ]
+        nodes += [
+            helper.make_node("Tanh", [x], ["t"]),
+            helper.make_node("MatMul", ["obs", "gain_map"], ["u"]),
+            helper.make_node("Mul", ["t", "u"], ["a_raw"]),
+            helper.make_node("Clip", ["a_raw", "lo", "hi"], ["action"]),
+        ]
+    else:
+        nodes.append(helper.make_node("Tanh", [x], ["action"]))
     graph = helper.make_graph(
         nodes,
         "cdprl_policy",

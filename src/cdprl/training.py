@@ -34,9 +34,9 @@ from tqdm import tqdm
 from cdprl.critics import save_critics
 from cdprl.dataset import Dataset, read_dataset
 from cdprl.errors import CdprlError
-from cdprl.features import ROBOT_FEATURES, arch_entries, derived_map, extend
+from cdprl.features import ROBOT_FEATURES, arch_entries, derived_map, extend, feature_columns
 from cdprl.io import atomic_path, sha256_file, write_json_atomic, write_text_atomic
-from cdprl.iql import IQL, Batch, IQLConfig, resolve_reward_transform
+from cdprl.iql import IQL, ActorGain, Batch, IQLConfig, resolve_reward_transform
 from cdprl.policy import save_policy
 
 if TYPE_CHECKING:
@@ -276,9 +276,22 @@ def train(
         torch.use_deterministic_algorithms(deterministic)
 
 
+def actor_gain(ds: Dataset, config: IQLConfig) -> ActorGain | None:
+    """The gain head's input (IQLConfig.actor_gain): the feature's extended-observation columns and the
+    dataset's action bound; None without a gain head."""
+    if config.actor_gain is None:
+        return None
+    cols = feature_columns(ds.obs_dim, config.obs_features, config.actor_gain)
+    if len(cols) != ds.act_dim:
+        raise CdprlError(
+            f"actor_gain '{config.actor_gain}': {len(cols)} columns, the actions have {ds.act_dim}"
+        )
+    return ActorGain(tuple(cols), float(ds.attrs["action_scale_m"]))
+
+
 def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bool) -> dict[str, Any]:
     data = Data(ds, config)
-    iql = IQL(data.obs_dim, data.act_dim, config, data.obs_mean, data.obs_std)
+    iql = IQL(data.obs_dim, data.act_dim, config, data.obs_mean, data.obs_std, actor_gain(ds, config))
     gen = torch.Generator().manual_seed(config.seed * 65_537 + _SAMPLE_STREAM)
     eval_gen = torch.Generator().manual_seed(config.seed * 65_537 + _EVAL_STREAM)
     eval_batch = data.batch(torch.randint(data.n, (min(config.eval_batch_size, data.n),), generator=eval_gen))
@@ -384,6 +397,9 @@ def _export(out: Path, iql: IQL, data: Data, ds: Dataset, config: IQLConfig) -> 
         "activation": "relu",
         "log_std_range": [config.log_std_min, config.log_std_max],
     }
+    if iql.gain is not None:
+        g = {"feature": config.actor_gain, "columns": list(iql.gain.columns), "max": config.actor_gain_max}
+        arch["gain"] = g
     meta = {
         "architecture": arch,
         "action_scale_m": float(ds.attrs["action_scale_m"]),

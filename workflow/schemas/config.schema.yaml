@@ -64,6 +64,13 @@ $defs:
         type: array
         items: {enum: [enc_delta, xyz_delta]}
         uniqueItems: true
+      actor_gain:
+        description: "gain head: a derived feature of obs_features with one column per action (xyz_delta); the policy's mean is actor_gain_max tanh(f(s)) x that feature / the action bound, a per-axis gain on the motion (default none: the paper's tanh mean)"
+        enum: [xyz_delta]
+      actor_gain_max:
+        description: bound of the gain head's per-axis gain (dimensionless)
+        type: number
+        exclusiveMinimum: 0
   iql_experiment_overrides:
     description: >-
       iql_overrides (the same keys, keep the two lists equal) and the learner of the experiment policy
@@ -96,6 +103,13 @@ $defs:
         type: array
         items: {enum: [enc_delta, xyz_delta]}
         uniqueItems: true
+      actor_gain:
+        description: "gain head: a derived feature of obs_features with one column per action (xyz_delta); the policy's mean is actor_gain_max tanh(f(s)) x that feature / the action bound, a per-axis gain on the motion (default none: the paper's tanh mean)"
+        enum: [xyz_delta]
+      actor_gain_max:
+        description: bound of the gain head's per-axis gain (dimensionless)
+        type: number
+        exclusiveMinimum: 0
       learner:
         description: >-
           cdprl (our IQL, cdprl train) or d3rlpy's IQL, TD3+BC or CQL (cdprl train-d3rlpy, steps = epochs x

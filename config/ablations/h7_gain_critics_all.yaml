@@ -1,0 +1,13 @@
+# Hypothesis H7-ctrl (control for design gain_velocity): the gain head and its position-scheduled
+# policy input as in config/designs/gain_velocity.yaml, but the critics see the whole 30-value state
+# (as in the quick profile), from which the episode's m can be read. Quick data, 5 seeds.
+outdir: results/ablations/h7_gain_critics_all
+seeds: [0, 1, 2, 3, 4]
+iql:
+  experiment:
+    obs_features: [xyz_delta]
+    actor_gain: xyz_delta
+    actor_gain_max: 0.05
+    actor_exclude_obs: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 19, 20, 21, 22, 23, 24,
+                        25, 26, 27, 28, 29, 30, 31, 32]
+    critic_exclude_obs: [30, 31, 32]
