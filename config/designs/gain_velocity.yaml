@@ -5,7 +5,7 @@
 #     -- results/designs/gain_velocity/tables/lab_table.csv
 #
 # What changes:
-# - the policy's mean is a per-axis gain on the motion (IQLConfig.actor_gain, docs/design.md §5):
+# - the policy's mean is a per-axis gain on the motion (IQLConfig.actor_gain, docs/design.md §3.10):
 #   mu = g_max tanh(f(s)) * u / bound, u = xyz_delta = J^+ (encoders at t_k - at t_{k-1}) the commanded
 #   platform displacement over the last action cycle [m], g_max = 0.05; f reads only the reference
 #   position when the decided action completes (state columns 16-18): a position-scheduled gain;

@@ -76,7 +76,7 @@ class IQLConfig:
     # derived features appended to the observation before normalisation (cdprl.features, e.g. "enc_delta");
     # actor_exclude_obs / critic_exclude_obs index into the extended vector
     obs_features: tuple[str, ...] = ()
-    # gain head (a design beyond the paper, docs/design.md §5): with a derived feature u of act_dim columns
+    # gain head (a design beyond the paper, docs/design.md §3.10): with a derived feature u of act_dim columns
     # named here (e.g. "xyz_delta", the commanded displacement over the last cycle [m]), the policy's mean
     # is actor_gain_max tanh(f(s)) ⊙ u / action bound: a per-axis gain on the motion, so the compensation
     # is proportional to the motion and zero at rest, as eq. (15)'s act_j = m_j dx_j is
