@@ -155,3 +155,19 @@ rows:
     prediction: >-
       sharper weights move the gain further towards m*: below H7, 0.15-0.6 of open loop
     end_ratio: [0.15, 0.6]
+  - id: H7-beta50
+    overlay: config/ablations/h7_gain_beta50.yaml
+    change: as H7 with beta 50 (weights at the clip for A > 0.09)
+    prediction: >-
+      written after H7 (0.80), H7-ctrl (0.95) and H7-beta20 (0.45): with critics blind to m, A is the
+      one-step reward difference (std 0.15 = 0.04 x ~4 mm), so beta sets how sharply AWR selects the
+      better-compensating m (e-fold per 0.05 A at beta 20, per 0.02 at beta 50); the clip flattens the
+      top, fewer transitions carry the fit: about H7-beta20, with a wider spread over seeds
+    end_ratio: [0.25, 0.55]
+  - id: H7-250ep-beta20
+    overlay: config/ablations/h7_gain_250ep_beta20.yaml
+    change: as H7-beta20 on 250 recorded episodes (the paper's count) instead of 30
+    prediction: >-
+      written after H7-beta20: 50 instead of 6 draws of m per path put draws nearer m* at every state and
+      average the weighted m over more episodes: below H7-beta20 with a narrower spread
+    end_ratio: [0.2, 0.45]
