@@ -1,6 +1,7 @@
 # cdprl: end-to-end reproduction of Chen, Kim, Ko, Kim (DRL-compensated CDPR motion control).
 #   snakemake --cores 2                                  paper scale (config/config.yaml)
 #   snakemake --cores 2 --configfile config/quick.yaml   small scale, minutes
+# Profiles and overlays stack over config/config.yaml (cdprl.config.read_layers; keys: config/README.md).
 # Stages live in workflow/rules/*.smk; helpers and config validation in workflow/rules/common.smk.
 from snakemake.utils import min_version
 

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from cdprl.collect import collect_shard, finalise
-from cdprl.config import load_config, read_yaml
+from cdprl.config import load_config, merge_config_files
 from cdprl.dataset import read_dataset
 from cdprl.errors import CdprlError
 
@@ -27,7 +27,7 @@ pytestmark = pytest.mark.timeout(300)
 
 def ci_config(**collect: Any) -> dict[str, Any]:
     """config/ci.yaml with a dict override of collect.linear (default: one repeat = two episodes)."""
-    raw = read_yaml(REPO / "config" / "ci.yaml")
+    raw = merge_config_files([REPO / "config" / "ci.yaml"])
     raw["collect"]["linear"].update({"repeats": 1, **collect})
     return load_config(raw, source="config/ci.yaml + test override")
 

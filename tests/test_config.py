@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from cdprl.config import ConfigError, load_config, locate_key, read_yaml
+from cdprl.config import ConfigError, load_config, locate_key, merge_config_files, read_yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 PROFILES = ["config/config.yaml", "config/quick.yaml", "config/ci.yaml"]
@@ -16,7 +16,7 @@ PROFILES = ["config/config.yaml", "config/quick.yaml", "config/ci.yaml"]
 
 @pytest.fixture(scope="module")
 def ci_raw():
-    return read_yaml(ROOT / "config" / "ci.yaml")
+    return merge_config_files([ROOT / "config" / "ci.yaml"])
 
 
 def _fails(cfg, tmp_path, name="ci.yaml"):
@@ -78,7 +78,7 @@ def test_defaults_are_filled():
     cfg = load_config(
         {
             k: v
-            for k, v in read_yaml(ROOT / "config" / "ci.yaml").items()
+            for k, v in merge_config_files([ROOT / "config" / "ci.yaml"]).items()
             if k not in ("plant", "lab", "outdir", "mdp", "figures", "feasibility")
         }
     )

@@ -14,7 +14,7 @@ import pytest
 import yaml
 
 from cdprl import generalise as g
-from cdprl.config import ConfigError, load_config, read_yaml
+from cdprl.config import ConfigError, load_config, merge_config_files
 from cdprl.reality import true_model
 from cdprl.robot import load_robot
 
@@ -60,7 +60,7 @@ def test_payload_override_replaces_rel_only():
 
 
 def _cfg(extra: dict | None = None, base: str = "config/ci.yaml") -> dict:
-    raw = read_yaml(ROOT / base)
+    raw = merge_config_files([ROOT / base])
     if extra is not None:
         raw["generalisation"] = extra
     return load_config(raw)
@@ -165,7 +165,7 @@ def test_bad_entry_one_line_error(extra, message):
     ],
 )
 def test_bad_section_one_line_config_error(extra, message):
-    raw = read_yaml(ROOT / "config/ci.yaml")
+    raw = merge_config_files([ROOT / "config/ci.yaml"])
     raw["generalisation"] = extra
     with pytest.raises(ConfigError) as exc:
         load_config(raw)

@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from cdprl.cli import main as cli_main
-from cdprl.config import read_yaml
+from cdprl.config import merge_config_files, read_yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -37,6 +37,31 @@ def test_dry_run_rejects_bad_config(tmp_path):
     res = _run([str(BIN / "snakemake"), "-n", "-q", "--configfile", "config/ci.yaml", str(bad)])
     assert res.returncode != 0
     assert f"{bad}: collect.linear.repets: unknown key" in res.stderr
+
+
+def _planned_commands(*args: str) -> list[str]:
+    res = _run([str(BIN / "snakemake"), "-n", "-p", *args])
+    assert res.returncode == 0, res.stdout + res.stderr
+    return sorted(ln for ln in res.stdout.splitlines() if ln.startswith("Shell command:"))
+
+
+def test_profile_base_is_merged_however_the_stack_is_given():
+    """config/ci.yaml names its base: the planned commands (config sections as JSON params included) are
+    the same whether config/config.yaml comes from the Snakefile, from the base key alone
+    (--replace-workflow-config) or twice."""
+    plan = _planned_commands("--configfile", "config/ci.yaml")
+    assert len(plan) > 40 and all('"base"' not in c for c in plan)  # base: is not config
+    assert _planned_commands("--replace-workflow-config", "--configfile", "config/ci.yaml") == plan
+    assert _planned_commands("--configfile", "config/config.yaml", "config/ci.yaml") == plan
+
+
+def test_dry_run_rejects_duplicate_key_in_a_base(tmp_path):
+    (tmp_path / "dup.yaml").write_text(f"base: {ROOT / 'config' / 'ci.yaml'}\nseeds: [0]\nseeds: [1]\n")
+    (tmp_path / "top.yaml").write_text("base: dup.yaml\n")
+    res = _run([str(BIN / "snakemake"), "-n", "-q", "--configfile", str(tmp_path / "top.yaml")])
+    assert res.returncode != 0
+    assert f"cdprl: config error: {tmp_path / 'dup.yaml'}: not valid YAML" in res.stderr
+    assert "duplicate key 'seeds'" in res.stderr
 
 
 def test_lint_and_format():
@@ -66,7 +91,7 @@ def robot_run(tmp_path_factory):
 
 def test_robot_feasibility_structure(robot_run):
     rep = json.loads((robot_run / "robot" / "feasibility.json").read_text())
-    cfg = read_yaml(ROOT / "config" / "ci.yaml")
+    cfg = merge_config_files([ROOT / "config" / "ci.yaml"])
     assert set(rep) == {"robots", "summary"}
     assert rep["summary"]["ok"] is True and rep["summary"]["failures"] == []
     sim, lab = rep["robots"]["simulation"], rep["robots"]["lab"]
@@ -117,7 +142,7 @@ def test_robot_fails_in_one_line_when_infeasible(tmp_path, capsys):
     weak = read_yaml(ROOT / "config" / "robots" / "ipanema2_caspr.yaml")
     weak.update(name="weak", f_max=150.0)
     (tmp_path / "weak.yaml").write_text(yaml.safe_dump(weak))
-    cfg = read_yaml(ROOT / "config" / "ci.yaml")
+    cfg = merge_config_files([ROOT / "config" / "ci.yaml"])
     cfg["robot"] = str(tmp_path / "weak.yaml")
     (tmp_path / "cfg.yaml").write_text(yaml.safe_dump(cfg))
     rc = cli_main(["robot", "--config", str(tmp_path / "cfg.yaml"), "--out", str(tmp_path / "out")])
@@ -132,7 +157,7 @@ def test_robot_fails_in_one_line_when_infeasible(tmp_path, capsys):
 
 
 def test_robot_accepts_inline_json_subset(tmp_path):
-    cfg = read_yaml(ROOT / "config" / "ci.yaml")
+    cfg = merge_config_files([ROOT / "config" / "ci.yaml"])
     sub = {k: cfg[k] for k in ("robot", "lab_robot", "trajectories", "collect")}
     assert cli_main(["robot", "--config", json.dumps(sub), "--out", str(tmp_path)]) == 0
     assert (tmp_path / "feasibility.json").exists()

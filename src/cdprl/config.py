@@ -1,7 +1,18 @@
 """Workflow configuration: load, fill defaults, validate (JSON Schema 2020-12), cross-check.
 
 The schema is ``workflow/schemas/config.schema.yaml`` (docs/design.md §4.1); every object in it is closed,
-so a misspelt key is an error, and ``default:`` values are filled in.  Any problem raises
+so a misspelt key is an error, and ``default:`` values are filled in.
+
+A config is a stack of files merged in order, later over earlier, as Snakemake merges ``configfile:`` and
+each ``--configfile`` (mappings merged key by key, any other value, lists included, replaced).  A file may
+name the file it overlays with a top-level ``base: PATH`` (relative to the naming file): the base and its
+own bases are merged first, unless already in the stack.  The profiles are such overlays
+(``config/quick.yaml`` says ``base: config.yaml``); the ablation and design overlays name none and are
+merged after the profile they are given with.  :func:`load_config` of one file and the Snakefile's
+validation of ``config/config.yaml`` + ``--configfile ...`` + ``--config ...`` both merge through
+:func:`read_layers`, so a profile means the same to the CLI and the workflow.
+
+Any problem raises
 :class:`ConfigError` with ONE line naming the source, the key path and the problem, e.g.::
 
     config/ci.yaml: collect.linear.repets: unknown key (did you mean 'repeats'?)
@@ -17,6 +28,7 @@ import difflib
 import functools
 import math
 import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -26,11 +38,16 @@ import yaml
 from cdprl.errors import CdprlError
 
 __all__ = [
+    "BASE_KEY",
     "ConfigError",
     "check_consistency",
     "load_config",
+    "load_config_files",
     "load_schema",
     "locate_key",
+    "merge_config_files",
+    "overlay",
+    "read_layers",
     "read_yaml",
     "schema_path",
     "subset",
@@ -119,6 +136,108 @@ def read_yaml(path: str | os.PathLike) -> Any:
         raise ConfigError(f"{path}: not valid YAML{where}: {problem}") from None
 
 
+BASE_KEY = "base"  # top-level key of a config file: the file it overlays (not a config key; removed)
+
+
+def overlay(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    """``over`` merged into a deep copy of ``base``: mappings key by key, anything else (lists too) replaced.
+
+    The rule of Snakemake's ``update_config`` for ``configfile:`` / ``--configfile`` / ``--config``.
+    """
+    out = copy.deepcopy(base)
+    for key, value in over.items():
+        if isinstance(value, Mapping):
+            below = out.get(key)
+            out[key] = overlay(below if isinstance(below, dict) else {}, value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def read_layers(files: list[str | os.PathLike] | tuple[str | os.PathLike, ...]) -> list[tuple[str, dict]]:
+    """The config files to merge, in order, as ``(path, mapping)`` with ``base:`` resolved and removed.
+
+    Each file in ``files`` comes after its ``base:`` chain (paths relative to the naming file); a base
+    already in the stack is not merged again (``config/config.yaml`` + ``--configfile config/quick.yaml``
+    is config.yaml then quick.yaml).  Every file is parsed strictly (:func:`read_yaml`: duplicate keys
+    rejected).  Raises :class:`ConfigError` naming the file on a missing base, a cycle or a non-mapping.
+    """
+    out: list[tuple[str, dict]] = []
+    merged: set[Path] = set()
+
+    def add(path: str, chain: tuple[Path, ...], explicit: bool) -> None:
+        real = Path(path).resolve()
+        if real in chain:
+            names = " -> ".join([*(str(c) for c in chain), str(real)])
+            raise ConfigError(f"{path}: {BASE_KEY}: cycle of base files ({names})", key=(BASE_KEY,))
+        if real in merged and not explicit:
+            return
+        doc = read_yaml(path)
+        doc = {} if doc is None else doc
+        if not isinstance(doc, dict):
+            raise ConfigError(f"{path}: top level must be a mapping, got {type(doc).__name__}")
+        base = doc.pop(BASE_KEY, None)
+        if base is not None:
+            if not isinstance(base, str) or not base.strip():
+                raise ConfigError(f"{path}: {BASE_KEY}: must be a file path, got {base!r}", key=(BASE_KEY,))
+            below = os.path.normpath(os.path.join(os.path.dirname(path), base))
+            if not Path(below).is_file():
+                raise ConfigError(f"{path}: {BASE_KEY}: file {below} not found", key=(BASE_KEY,))
+            add(below, (*chain, real), explicit=False)
+        merged.add(real)
+        out.append((path, doc))
+
+    for f in files:
+        add(str(f), (), explicit=True)
+    return out
+
+
+def merge_config_files(files: list[str | os.PathLike] | tuple[str | os.PathLike, ...]) -> dict[str, Any]:
+    """The raw merged mapping of ``files`` (:func:`read_layers`, then :func:`overlay`), not validated."""
+    cfg: dict[str, Any] = {}
+    for _, doc in read_layers(files):
+        cfg = overlay(cfg, doc)
+    return cfg
+
+
+def load_config_files(
+    files: list[str | os.PathLike] | tuple[str | os.PathLike, ...], overrides: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
+    """Merge ``files`` (base chains included) and then ``overrides`` (Snakemake's ``--config``), fill
+    defaults, validate, cross-check; a :class:`ConfigError` names the file (or ``--config``) that set the
+    offending key, else every file of the stack.
+    """
+    layers = read_layers(files)
+    cfg: dict[str, Any] = {}
+    for _, doc in layers:
+        cfg = overlay(cfg, doc)
+    cfg = overlay(cfg, overrides or {})
+    try:
+        return _validate(cfg, "config", partial=False)
+    except ConfigError as exc:
+        paths = [p for p, _ in layers]
+        src = (
+            "--config"
+            if _defines(overrides or {}, exc.key)
+            else locate_key(paths, exc.key) or " + ".join(paths) or "config"
+        )
+        raise ConfigError(f"{src}{str(exc).removeprefix('config')}", key=exc.key) from None
+
+
+def _defines(node: Any, key: tuple[str | int, ...] | None) -> bool:
+    """Whether the nested mapping/list ``node`` has the key path ``key``."""
+    if not key:
+        return False
+    for part in key:
+        if isinstance(node, Mapping) and part in node:
+            node = node[part]
+        elif isinstance(node, list) and isinstance(part, int) and part < len(node):
+            node = node[part]
+        else:
+            return False
+    return True
+
+
 def _with_defaults(cls: type) -> type:
     """A validator class that fills ``default:`` values of missing properties while validating."""
     validate_properties = cls.VALIDATORS["properties"]
@@ -198,18 +317,30 @@ def load_config(
 ) -> dict[str, Any]:
     """Load a config file (or take a dict), fill defaults, validate, cross-check; return a new dict.
 
-    ``partial=True`` accepts a subset of the top-level sections (what a rule passes to its CLI command):
-    present sections are validated in full, missing ones are not required, cross-checks between sections
-    run only when both are present.  Raises :class:`ConfigError` (one line) on any problem.
+    A file is merged over its ``base:`` chain first (:func:`read_layers`); an error names the file of
+    the stack that set the offending key.  ``partial=True`` accepts a subset of the top-level sections
+    (what a rule passes to its CLI command): present sections are validated in full, missing ones are
+    not required, cross-checks between sections run only when both are present.  Raises
+    :class:`ConfigError` (one line) on any problem.
     """
     if isinstance(path_or_dict, dict):
-        src = source or "config"
-        cfg = copy.deepcopy(path_or_dict)
-    else:
-        src = source or str(path_or_dict)
-        cfg = read_yaml(path_or_dict)
-        if cfg is None:
-            cfg = {}
+        return _validate(copy.deepcopy(path_or_dict), source or "config", partial)
+    src = source or str(path_or_dict)
+    layers = read_layers([path_or_dict])
+    cfg: dict[str, Any] = {}
+    for _, doc in layers:
+        cfg = overlay(cfg, doc)
+    try:
+        return _validate(cfg, src, partial)
+    except ConfigError as exc:
+        where = locate_key([p for p, _ in layers], exc.key) if len(layers) > 1 else None
+        if where is None or where == src:
+            raise
+        raise ConfigError(where + str(exc).removeprefix(src), key=exc.key) from None
+
+
+def _validate(cfg: Any, src: str, partial: bool) -> dict[str, Any]:
+    """Fill defaults into ``cfg`` in place, validate it against the schema, cross-check; return it."""
     if not isinstance(cfg, dict):
         raise ConfigError(f"{src}: top level must be a mapping, got {type(cfg).__name__}")
     schema = load_schema()

@@ -8,13 +8,13 @@ from glob import glob
 from pathlib import Path
 
 from cdprl.codedeps import closure
-from cdprl.config import ConfigError, load_config, locate_key, read_yaml, subset
+from cdprl.config import ConfigError, load_config_files, subset
 from cdprl.errors import CdprlError
 from cdprl.figures import FIGURES
 from cdprl.trajectory import trajectory_names
 
 
-# ---- validation: the same loader as the CLI (one line naming the key; defaults filled in) -------------
+# ---- config: the same stack and loader as the CLI (one line naming the file and key; defaults filled) --
 def _config_files():
     """Config files in merge order (later override earlier): `configfile:` ones, then each --configfile."""
     cli = [str(f) for f in workflow.overwrite_configfiles or []]
@@ -27,19 +27,15 @@ def _config_files():
     ]
 
 
-# snakemake's own YAML reader keeps the last of duplicate keys: read every config file again strictly
-for _f in _config_files():
-    try:
-        read_yaml(_f)
-    except ConfigError as _exc:
-        sys.exit(f"cdprl: config error: {_exc}")
-
+# rebuilt from the files rather than taken from snakemake's merge: each file's `base:` chain is merged
+# before it and every file is read strictly (snakemake's YAML reader keeps the last of duplicate keys);
+# then --config, validation and defaults (cdprl.config.load_config_files)
 try:
-    _validated = load_config(dict(config), source="config")
+    _validated = load_config_files(
+        _config_files(), overrides=dict(workflow.config_settings.config)
+    )
 except ConfigError as _exc:
-    _files = _config_files()
-    _src = locate_key(_files, _exc.key) or " + ".join(_files) or "config"
-    sys.exit(f"cdprl: config error: {_src}{str(_exc).removeprefix('config')}")
+    sys.exit(f"cdprl: config error: {_exc}")
 config.clear()
 config.update(_validated)
 
