@@ -220,6 +220,24 @@ def test_savefig_identical_bytes_and_no_version(tmp_path):
     assert not list(tmp_path.glob(".*.tmp"))
 
 
+def test_one_figure_command_line(robot_run, tmp_path):
+    """``cdprl figures NAME`` (what the rules run) draws render()'s bytes and a sidecar; no second parser
+    (``python -m cdprl.figures``) exists."""
+    import importlib.util
+
+    from cdprl.figures import render
+
+    data = robot_run / "figures" / "fig7_trajectories.csv"
+    out, prov = tmp_path / "cli" / "fig7", tmp_path / "cli" / "fig7.prov.json"
+    argv = ["figures", "fig7_trajectories", "--data", str(data), "--out", str(out), "--dpi", "60"]
+    assert cli_main([*argv, "--prov", str(prov)]) == 0
+    for ref in render("fig7_trajectories", data, tmp_path / "ref", dpi=60):
+        assert (tmp_path / "cli" / f"fig7{ref.suffix}").read_bytes() == ref.read_bytes()
+    side = json.loads(prov.read_text())
+    assert side["params"] == {"name": "fig7_trajectories", "dpi": 60}
+    assert importlib.util.find_spec("cdprl.figures.__main__") is None
+
+
 @pytest.mark.slow
 def test_design_and_exploration_options_run_at_ci_scale(tmp_path):
     """The learned-compensation study's options end to end on the CI profile: the design overlay

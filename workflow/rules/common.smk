@@ -56,8 +56,8 @@ def code(*entries):
 
 
 def figure_code(name):
-    """Source files of ``cdprl figures NAME`` / ``python -m cdprl.figures NAME``."""
-    return code("cdprl.commands.figures:main", "cdprl.figures.__main__", FIGURES[name])
+    """Source files of ``cdprl figures NAME`` (the one figure command line)."""
+    return code("cdprl.commands.figures:main", FIGURES[name])
 
 
 LOCK = "envs/requirements.txt"

@@ -47,7 +47,7 @@ rule fig2_robot:
         dpi=config["figures"]["dpi"],
         out=lambda wc, output: output.png[: -len(".png")],
     shell:
-        "python -m cdprl.figures fig2_robot --data {input.data:q} --out {params.out:q} --dpi {params.dpi}"
+        "cdprl figures fig2_robot --data {input.data:q} --out {params.out:q} --dpi {params.dpi}"
         " --prov {output.prov:q} > {log:q} 2>&1"
 
 
@@ -73,5 +73,5 @@ rule fig7_trajectories:
         dpi=config["figures"]["dpi"],
         out=lambda wc, output: output.png[: -len(".png")],
     shell:
-        "python -m cdprl.figures fig7_trajectories --data {input.data:q} --out {params.out:q}"
+        "cdprl figures fig7_trajectories --data {input.data:q} --out {params.out:q}"
         " --dpi {params.dpi} --prov {output.prov:q} > {log:q} 2>&1"

@@ -1,12 +1,13 @@
 """Figures of the paper, each drawn from a data file (CSV/JSON) written beside it (docs/design.md §4.5).
 
 Every module ``cdprl.figures.NAME`` exposes ``plot(data_path) -> Figure``; :func:`render` draws one and
-saves PNG + PDF deterministically (:mod:`cdprl.plotting`).  Command line (used by the workflow rules)::
+saves PNG + PDF deterministically (:mod:`cdprl.plotting`).  The one command line, used by the workflow
+rules, is the ``cdprl figures`` sub-command (:mod:`cdprl.commands.figures`)::
 
-    python -m cdprl.figures NAME --data DATA --out PATH_WITHOUT_EXT [--dpi N] [--prov PROV.json]
+    cdprl figures NAME [--inputs RESULT ...] --data DATA --out PATH_WITHOUT_EXT [--dpi N] [--prov PROV.json]
 
-The ``cdprl figures`` sub-command dispatches here: :func:`build` writes a figure's data file from result
-files (Fig. 8, 9), :func:`render` draws it.
+It dispatches here: :func:`build` writes a figure's data file from result files (Fig. 8, 9, ...),
+:func:`render` draws it.
 """
 
 from __future__ import annotations
