@@ -33,6 +33,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "diagnostics: bc (filtered behaviour cloning in closed loop) | advantages (IQL's learning signal)",
     ),
     "study": ("cdprl.commands.study", "the learned-compensation study: hypothesis table and figure"),
+    "config-reference": (
+        "cdprl.commands.config_reference",
+        "config/README.md: every config key, its unit, default and source (from the schema)",
+    ),
 }
 
 
