@@ -181,9 +181,8 @@ def test_figure_identical_across_processes(robot_run, tmp_path):
     here = render("fig2_robot", data, tmp_path / "here", dpi=60)
     res = _run(
         [
-            sys.executable,
-            "-m",
-            "cdprl.figures",
+            str(BIN / "cdprl"),
+            "figures",
             "fig2_robot",
             "--data",
             str(data),
