@@ -11,6 +11,7 @@ import importlib
 import sys
 
 from cdprl.errors import CdprlError
+from cdprl.io import Terminated, sigterm_raises, terminated
 
 # command name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -56,10 +57,18 @@ def main(argv: list[str] | None = None) -> int:
     module.add_arguments(sub)
     args = sub.parse_args(rest)
     try:
-        return int(module.main(args) or 0)
+        with sigterm_raises():
+            rc = int(module.main(args) or 0)
+            late = terminated()  # a SIGTERM whose exception was lost (cdprl.io.sigterm_raises)
+            if late is not None:
+                raise late
+            return rc
     except CdprlError as exc:  # one clear line, no traceback, for expected failures (bad input etc.)
         print(f"cdprl {name}: error: {exc}", file=sys.stderr)
         return 1
+    except Terminated as exc:
+        print(f"cdprl {name}: terminated (SIGTERM); its temporary files removed", file=sys.stderr)
+        return int(exc.code)
 
 
 if __name__ == "__main__":

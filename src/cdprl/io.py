@@ -3,13 +3,73 @@
 from __future__ import annotations
 
 import contextlib
+import errno
+import glob
 import hashlib
 import json
 import os
+import re
+import signal
+import sys
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+from cdprl.errors import CdprlError
+
+# errno values of a full device or an exhausted quota, and their texts (h5py and safetensors report the
+# failed write in a message whose errno attribute may be unset)
+_NO_SPACE = {errno.ENOSPC: "No space left on device", errno.EDQUOT: "Disk quota exceeded"}
+# the part of a temporary file's name between ".NAME." and ".tmp": "PID.RANDOM" (mkstemp's RANDOM has no dot)
+# or, from before the PID was recorded, RANDOM alone
+_TMP_TAIL = re.compile(r"(?:(\d+)\.)?[A-Za-z0-9_]+")
+
+
+class Terminated(SystemExit):
+    """SIGTERM (what Snakemake, SLURM and ``kill`` send) inside :func:`sigterm_raises`: raised in the main
+    thread so that ``finally`` blocks run and :func:`atomic_path` removes its temporary file; exit status
+    128 + 15, as the default action's."""
+
+
+_terminated: list[Terminated] = []  # the SIGTERM received, if any (see atomic_path)
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    exc = Terminated(128 + signum)
+    _terminated.append(exc)
+    raise exc
+
+
+@contextlib.contextmanager
+def sigterm_raises() -> Iterator[None]:
+    """Within the block SIGTERM raises :class:`Terminated` (the CLI runs every command so); the previous
+    handler is restored after it. A handler's exception is lost when it fires inside a weakref callback or
+    ``__del__`` (Python ignores those), so :func:`atomic_path` also refuses to commit once one was received.
+    Only the main thread can handle signals: elsewhere a no-op."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    hook = sys.unraisablehook
+
+    def quiet(unraisable: Any) -> None:  # the lost exception is kept in _terminated: no traceback
+        if not isinstance(unraisable.exc_value, Terminated):
+            hook(unraisable)
+
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    sys.unraisablehook = quiet
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        sys.unraisablehook = hook
+        _terminated.clear()
+
+
+def terminated() -> Terminated | None:
+    """The :class:`Terminated` of a SIGTERM received inside :func:`sigterm_raises`, if any."""
+    return _terminated[0] if _terminated else None
 
 
 def _umask() -> int:
@@ -25,24 +85,72 @@ def _umask() -> int:
     return mask
 
 
+def no_space(exc: BaseException) -> str | None:
+    """ "no space left on device" or "disk quota exceeded" if ``exc`` reports that (ENOSPC, EDQUOT), else
+    None."""
+    if isinstance(exc, OSError) and exc.errno in _NO_SPACE:
+        return _NO_SPACE[exc.errno].lower()
+    return next((text.lower() for text in _NO_SPACE.values() if text in str(exc)), None)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
+    """Remove the temporary files :func:`atomic_path` left beside ``path`` (a process killed mid-write):
+    those of a process no longer running, and unnamed ones from before the writer's PID was recorded.
+    A live writer's file stays. Returns the removed files."""
+    path = Path(path)
+    prefix = f".{path.name}."
+    removed = []
+    for name in glob.glob(glob.escape(str(path.parent / prefix)) + "*.tmp"):
+        tmp = Path(name)
+        m = _TMP_TAIL.fullmatch(tmp.name[len(prefix) : -len(".tmp")])
+        if m is None or (m.group(1) is not None and _alive(int(m.group(1)))):
+            continue
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+            removed.append(tmp)
+    return removed
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds.
 
-    Nothing half-written is ever left under the final name. The file gets the mode a plain ``open`` would
-    give it (0666 minus the umask), not mkstemp's private 0600.
+    Nothing half-written is ever left under the final name, and the temporary file is removed on any
+    failure (the CLI turns SIGTERM into an exception so this runs, :func:`sigterm_raises`; a SIGKILLed
+    writer's file is removed by the next write of ``path``, :func:`remove_stale_temporaries`). A full
+    device or quota is a one-line CdprlError naming ``path``. The file gets the mode a plain ``open``
+    would give it (0666 minus the umask), not mkstemp's private 0600.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.fchmod(fd, 0o666 & ~_umask())
-    os.close(fd)
-    tmp_path = Path(tmp)
+    tmp_path = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(path)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent)
+        tmp_path = Path(tmp)
+        os.fchmod(fd, 0o666 & ~_umask())
+        os.close(fd)
         yield tmp_path
+        if _terminated:  # a SIGTERM whose exception Python dropped: never commit after it
+            raise _terminated[0]
         os.replace(tmp_path, path)
+    except Exception as exc:
+        full = no_space(exc)
+        if full:
+            raise CdprlError(f"{path}: {full} (nothing written under this name)") from None
+        raise
     finally:
-        if tmp_path.exists():
+        if tmp_path is not None and tmp_path.exists():
             tmp_path.unlink()
 
 
