@@ -124,7 +124,7 @@ def evaluate(
             raise CdprlError("evaluate: controller 'drl' needs --policy DIR")
         from cdprl.policy import load_policy
 
-        pol = load_policy(policy_dir)
+        pol = load_policy(policy_dir, act_dim=3)  # x, y, z compensation (eq. 16-17)
         policy_fn = lambda obs, info: pol.act(obs[None].astype(np.float32))[0] * bound  # noqa: E731
     rows, series = [], {}
     for kind in kinds:

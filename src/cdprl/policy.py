@@ -242,8 +242,36 @@ def save_policy(
     return out
 
 
-def load_policy(path: str | os.PathLike) -> Policy:
-    """Load a policy directory (or its policy.json); checks format, hash and every tensor shape."""
+def _positive_int(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool) and x >= 1
+
+
+def check_architecture(arch: Any, act_dim: int | None = None) -> None:
+    """The sidecar's ``architecture``: obs_dim and act_dim positive integers (act_dim equal to ``act_dim``
+    when given), hidden a non-empty list of positive integer widths."""
+    if not isinstance(arch, dict):
+        raise CdprlError(f"policy: architecture must be an object, got {arch!r}")
+    for key in ("obs_dim", "act_dim", "hidden"):
+        if key not in arch:
+            raise CdprlError(f"policy: architecture.{key} missing")
+    for key in ("obs_dim", "act_dim"):
+        if not _positive_int(arch[key]):
+            raise CdprlError(f"policy: architecture.{key} = {arch[key]!r} must be a positive integer")
+    hidden = arch["hidden"]
+    if not isinstance(hidden, list) or not hidden or not all(_positive_int(h) for h in hidden):
+        raise CdprlError(
+            f"policy: architecture.hidden = {hidden!r} must be a non-empty list of positive integers"
+        )
+    if act_dim is not None and arch["act_dim"] != act_dim:
+        raise CdprlError(
+            f"policy: architecture.act_dim = {arch['act_dim']}, the controller needs {act_dim} "
+            "(one compensation per axis x, y, z)"
+        )
+
+
+def load_policy(path: str | os.PathLike, act_dim: int | None = None) -> Policy:
+    """Load a policy directory (or its policy.json); checks format, architecture, hash and every tensor
+    shape. ``act_dim``: the action size the caller needs (3 for this robot's controllers), refused else."""
     path = Path(path)
     d = path.parent if path.suffix == ".json" else path
     side, weights = d / SIDECAR, d / WEIGHTS
@@ -257,6 +285,7 @@ def load_policy(path: str | os.PathLike) -> Policy:
     tensors = read_weights(weights, meta["weights_sha256"], SIDECAR)
     arch = meta["architecture"]
     try:
+        check_architecture(arch, act_dim)
         cols = input_columns(arch)
         has_log_std(arch)
         gains = gain_map(arch, float(meta["action_scale_m"]))

@@ -82,7 +82,7 @@ def _policy_factory(controller: str, policy_dir: str | None, dataset: str | None
             raise CdprlError("lab evaluate: controller 'drl' needs --policy DIR")
         from cdprl.policy import load_policy
 
-        pol = load_policy(policy_dir)
+        pol = load_policy(policy_dir, act_dim=3)  # x, y, z compensation
         return lambda o: lambda obs: pol.act(obs.astype(np.float32)).astype(np.float64) * bound
     if controller == "calibrated":
         if dataset is None:
