@@ -47,7 +47,7 @@ def test_round_trip(tmp_path):
     assert ds.attrs["config"] == attrs["config"] and ds.attrs["seed"] == 0
     assert ds.attrs["action_scale_m"] == pytest.approx(3e-4)
     assert isinstance(ds.attrs["packages"], dict) and "numpy" in ds.attrs["packages"]
-    assert ds.content_hash == content_hash(arrays, infos)
+    assert ds.content_hash == content_hash(arrays, infos, 3e-4)
     assert not list(tmp_path.glob(".*tmp"))  # atomic: no temporary left behind
 
 
@@ -108,7 +108,7 @@ def test_same_content_same_hash_independent_of_storage(tmp_path):
     assert ha == hb == read_dataset(a).content_hash == read_dataset(b).content_hash
     assert a.read_bytes() != b.read_bytes()
     arrays2 = dict(arrays, rewards=arrays["rewards"] + np.float32(1e-3))
-    assert content_hash(arrays2, infos) != ha
+    assert content_hash(arrays2, infos, 3e-4) != ha
 
 
 def test_missing_key_fails_one_line(tmp_path):

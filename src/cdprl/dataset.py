@@ -15,7 +15,8 @@ Layout (D4RL-style, readable by h5py-based offline-RL libraries with no conversi
 
 File attributes: ``config`` (JSON), ``seed``, ``packages`` (JSON name -> version), ``git_commit``,
 ``reward_transform`` (JSON ``{"scale": s, "shift": b}``, applied by the data stage, so training never
-applies it twice), ``action_scale_m`` (metres per unit action), ``content_hash`` (see :func:`content_hash`).
+applies it twice), ``action_scale_m`` (metres per unit action), ``content_hash`` (see :func:`content_hash`),
+``format_version`` (2; version 1 files, whose hash does not cover ``action_scale_m``, are still read).
 
 Episode contract: inside an episode ``next_observations[t] == observations[t + 1]`` exactly; the last step
 of every episode, and only that step, has ``timeouts`` or ``terminals`` set.
@@ -39,7 +40,9 @@ from cdprl.errors import CdprlError
 from cdprl.io import atomic_path
 from cdprl.provenance import git_state, package_versions
 
-FORMAT_VERSION = 1
+# 2: the content hash covers action_scale_m (the metres an action means); files of version 1 are read with
+# the version-1 hash (the arrays alone)
+FORMAT_VERSION = 2
 # Fixed order of the top-level arrays; the content hash walks them in this order, then infos/ sorted by name.
 ARRAY_KEYS: tuple[str, ...] = (
     "observations",
@@ -121,19 +124,48 @@ class Dataset:
 # ----------------------------------------------------------------------------------------------- hashing
 
 
-def content_hash(arrays: Mapping[str, np.ndarray], infos: Mapping[str, np.ndarray]) -> str:
-    """sha256 over (name, dtype, shape, C-order little-endian bytes) of every array, in a fixed key order.
+def content_hash(
+    arrays: Mapping[str, np.ndarray], infos: Mapping[str, np.ndarray], action_scale_m: float | None
+) -> str:
+    """sha256 over (name, dtype, shape, C-order little-endian bytes) of every array, in a fixed key order,
+    then ``action_scale_m`` [m per unit action] as a float64 (``None``: the version-1 hash, arrays only).
 
-    Depends on the array contents only: not on HDF5 chunking, compression, timestamps or attribute order.
+    Depends on the contents only: not on HDF5 chunking, compression, timestamps or attribute order.
     """
     h = hashlib.sha256()
     items = [(k, arrays[k]) for k in ARRAY_KEYS] + [(f"infos/{k}", infos[k]) for k in sorted(infos)]
+    if action_scale_m is not None:
+        items.append(("action_scale_m", np.float64(action_scale_m)))
     for name, a in items:
         a = np.ascontiguousarray(a)
         a = a.astype(a.dtype.newbyteorder("<"), copy=False)
         h.update(f"{name}|{a.dtype.str}|{a.shape}\n".encode())
         h.update(memoryview(a).cast("B"))
     return h.hexdigest()
+
+
+def dataset_kinds(config: Any) -> set[str]:
+    """The collection kinds (cdprl.collect.KINDS: linear, circular, experiment) a dataset's ``config``
+    attribute records, of every merged part; empty when it records none (e.g. a synthetic dataset)."""
+    if not isinstance(config, Mapping):
+        return set()
+    kinds = {str(config["kind"])} if "kind" in config else set()
+    for part in config.get("merged_from") or ():
+        if isinstance(part, Mapping):
+            kinds |= dataset_kinds(part.get("config"))
+    return kinds
+
+
+def _recorded_bounds(config: Any) -> set[float]:
+    """The ``mdp.action_bound_m`` values a dataset's ``config`` attribute records (of every merged part)."""
+    if not isinstance(config, Mapping):
+        return set()
+    mdp = config.get("mdp")
+    out = {float(mdp["action_bound_m"])} if isinstance(mdp, Mapping) and "action_bound_m" in mdp else set()
+    for part in config.get("merged_from") or ():
+        if isinstance(part, Mapping):
+            out |= _recorded_bounds(part.get("config"))
+    return out
 
 
 # -------------------------------------------------------------------------------------------- validation
@@ -238,6 +270,13 @@ def _check_attrs(attrs: Mapping[str, Any], path: Any) -> None:
     a = attrs["action_scale_m"]
     if not isinstance(a, int | float) or not (math.isfinite(a) and a > 0):
         raise _fail(path, f"attribute 'action_scale_m' must be a positive number of metres, got {a!r}")
+    bounds = _recorded_bounds(attrs["config"])
+    if bounds and bounds != {float(a)}:
+        raise _fail(
+            path,
+            f"attribute 'action_scale_m' {a!r} m differs from the recorded config's mdp.action_bound_m "
+            f"{sorted(bounds)} m",
+        )
 
 
 # --------------------------------------------------------------------------------------- write / read
@@ -266,7 +305,7 @@ def write_dataset(
     dec = {k: (json.loads(v) if k in JSON_ATTRS and isinstance(v, str) else v) for k, v in attrs.items()}
     ds = Dataset(**arr, infos=inf, attrs=dec, path=path)
     validate(ds)
-    digest = content_hash(arr, inf)
+    digest = content_hash(arr, inf, float(dec["action_scale_m"]))
     if "content_hash" in dec and dec["content_hash"] != digest:
         raise _fail(path, "given 'content_hash' does not match the arrays")
     opts: dict[str, Any] = {}
@@ -280,7 +319,7 @@ def write_dataset(
             for k in sorted(inf):
                 g.create_dataset(k, data=inf[k], **opts)
             for k, v in dec.items():
-                if k == "content_hash":
+                if k in ("content_hash", "format_version"):
                     continue
                 f.attrs[k] = json.dumps(v, sort_keys=True) if k in JSON_ATTRS else v
             f.attrs["content_hash"] = digest
@@ -325,8 +364,13 @@ def read_dataset(path: str | os.PathLike, check_hash: bool = True) -> Dataset:
             raise _fail(path, f"attribute '{k}' is not valid JSON") from None
     ds = Dataset(**arr, infos=infos, attrs=attrs, path=path)
     validate(ds)
-    if check_hash and content_hash(arr, infos) != attrs["content_hash"]:
-        raise _fail(path, "content hash mismatch: the arrays were modified or the file is corrupt")
+    version = int(attrs.get("format_version", 1))
+    if version not in (1, FORMAT_VERSION):
+        raise _fail(path, f"format_version {version}: this cdprl reads versions 1 and {FORMAT_VERSION}")
+    scale = float(attrs["action_scale_m"]) if version >= 2 else None
+    if check_hash and content_hash(arr, infos, scale) != attrs["content_hash"]:
+        covered = "arrays or action_scale_m" if version >= 2 else "arrays"
+        raise _fail(path, f"content hash mismatch: the {covered} were modified or the file is corrupt")
     return ds
 
 
