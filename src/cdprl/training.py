@@ -32,7 +32,7 @@ from torch import Tensor
 from tqdm import tqdm
 
 from cdprl.critics import save_critics
-from cdprl.dataset import Dataset, read_dataset
+from cdprl.dataset import Dataset, dataset_kinds, read_dataset
 from cdprl.errors import CdprlError
 from cdprl.features import ROBOT_FEATURES, arch_entries, derived_map, extend, feature_columns
 from cdprl.io import atomic_path, sha256_file, write_json_atomic, write_text_atomic
@@ -265,6 +265,7 @@ def train(
     if ckpt.exists() and not resume:
         raise CdprlError(f"{ckpt}: exists; resume it (--resume) or choose another output directory")
     ds = read_dataset(dataset_path)
+    check_preset_kind(ds, config)
     tune_malloc()
     threads, deterministic = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
     torch.set_num_threads(config.threads)
@@ -274,6 +275,25 @@ def train(
     finally:
         torch.set_num_threads(threads)
         torch.use_deterministic_algorithms(deterministic)
+
+
+# the collection kinds (cdprl.collect.KINDS) each paper preset is for; another preset ("custom") takes any
+PRESET_KINDS: dict[str, set[str]] = {"sim": {"linear", "circular"}, "experiment": {"experiment"}}
+
+
+def check_preset_kind(ds: Dataset, config: IQLConfig) -> None:
+    """Refuse a paper preset on a dataset of the other domain (its recorded ``config.kind``); a dataset
+    that records no kind (synthetic) passes."""
+    want = PRESET_KINDS.get(config.preset)
+    kinds = dataset_kinds(ds.attrs.get("config"))
+    if want is None or not kinds or kinds <= want:
+        return
+    other = [name for name, k in PRESET_KINDS.items() if kinds <= k]
+    hint = f"; use --preset {other[0]}" if other else ""
+    raise CdprlError(
+        f"{ds.path}: a dataset of kind {', '.join(sorted(kinds))}, not for preset '{config.preset}' "
+        f"(kinds {', '.join(sorted(want))}){hint}"
+    )
 
 
 def actor_gain(ds: Dataset, config: IQLConfig) -> ActorGain | None:

@@ -76,6 +76,22 @@ def fit_compensation(dataset: str | os.PathLike | Dataset) -> np.ndarray:
     return -(e0 * d).sum(axis=0) / np.maximum((d * d).sum(axis=0), 1e-12)
 
 
+def experiment_dataset(path: str | os.PathLike) -> Dataset:
+    """The dataset at ``path``, refused unless it records kind experiment (m* is a fit to the lab's
+    Vicon errors; a simulation dataset's is another robot's)."""
+    from cdprl.dataset import dataset_kinds, read_dataset
+
+    ds = read_dataset(path)
+    kinds = dataset_kinds(ds.attrs.get("config"))
+    if kinds != {"experiment"}:
+        got = ", ".join(sorted(kinds)) or "none recorded"
+        raise CdprlError(
+            f"{path}: controller 'calibrated' needs an experiment dataset (cdprl lab dataset), "
+            f"this one is of kind {got}"
+        )
+    return ds
+
+
 def _policy_factory(controller: str, policy_dir: str | None, dataset: str | None, bound: float):
     if controller == "drl":
         if policy_dir is None:
@@ -87,7 +103,7 @@ def _policy_factory(controller: str, policy_dir: str | None, dataset: str | None
     if controller == "calibrated":
         if dataset is None:
             raise CdprlError("lab evaluate: controller 'calibrated' needs --dataset FILE.h5")
-        m = fit_compensation(dataset)
+        m = fit_compensation(experiment_dataset(dataset))
         return lambda o: lambda obs: np.zeros(3) if o.homing else m * o.dx_ref
     zero = np.zeros(3)
     return lambda o: lambda obs: zero
