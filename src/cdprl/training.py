@@ -190,11 +190,25 @@ def save_checkpoint(out: Path, iql: IQL, gen: torch.Generator, epoch: int, meta:
     return out / rel
 
 
+def read_checkpoint_meta(path: Path) -> dict[str, Any]:
+    """checkpoint.json as a dict; unreadable, truncated or not an object: one-line CdprlError."""
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CdprlError(
+            f"{path}: unreadable checkpoint (truncated or not JSON: {' '.join(str(exc).split())}); "
+            "delete it and the checkpoints folder to train afresh"
+        ) from None
+    if not isinstance(meta, dict):
+        raise CdprlError(f"{path}: unreadable checkpoint (a JSON object expected)")
+    return meta
+
+
 def load_checkpoint(out: Path, iql: IQL, gen: torch.Generator) -> dict[str, Any]:
     """Restore ``iql`` and ``gen`` from out/checkpoint.json; returns the checkpoint metadata."""
     path = out / "checkpoint.json"
+    meta = read_checkpoint_meta(path)
     try:
-        meta = json.loads(path.read_text())
         file = out / meta["file"]
         if sha256_file(file) != meta["sha256"]:
             raise CdprlError(f"{file}: sha256 does not match {path}")
@@ -318,7 +332,7 @@ def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bo
     meta = {"config": config.to_dict(), "dataset": str(ds.path), "dataset_content_hash": ds.content_hash}
     start = 0
     if resume:
-        prev = json.loads((out / "checkpoint.json").read_text())
+        prev = read_checkpoint_meta(out / "checkpoint.json")
         _check_resumable(prev, meta, out)
         start = load_checkpoint(out, iql, gen)["epoch"]
         if start > config.epochs:
