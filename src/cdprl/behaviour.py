@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from statistics import NormalDist
+from typing import ClassVar
 
 import numpy as np
 
@@ -67,8 +68,16 @@ class _Behaviour:
     redraw_cycles: int = 0
     walk_frac: float = 0.0
     m_size = 1
+    _noise: ClassVar[tuple[str, ...]] = ()  # the subclass's noise settings, checked finite and >= 0
 
     def __post_init__(self) -> None:
+        lo, hi = (float(x) for x in self.m_range)
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+            raise CdprlError(f"collect: m_range {list(self.m_range)} must be finite with low <= high")
+        for name in ("sigma_frac", "walk_frac", *self._noise):
+            v = float(getattr(self, name))
+            if not (math.isfinite(v) and v >= 0) or (name == "sigma_frac" and v == 0):
+                raise CdprlError(f"collect: {name} = {v} must be a finite number >= 0 (sigma_frac > 0)")
         if self.redraw_cycles < 0 or self.walk_frac < 0 or (self.redraw_cycles and self.walk_frac):
             raise CdprlError(
                 "collect: m_redraw_cycles and m_walk_frac must be >= 0 and not both set "
@@ -103,6 +112,7 @@ class SimBehaviour(_Behaviour):
     """Eq. (14): act = (1 + eta) m a_ref."""
 
     eta: float = 0.03
+    _noise = ("eta",)
 
     def __call__(self, acc_ref: np.ndarray, dx_ref: np.ndarray, homing: bool) -> np.ndarray:
         eta = self.draw(-self.eta, self.eta, 1)[0]
@@ -116,6 +126,7 @@ class ExperimentBehaviour(_Behaviour):
 
     eta_frac: float = 0.1
     m_size = 3
+    _noise = ("eta_frac",)
 
     def __call__(self, acc_ref: np.ndarray, dx_ref: np.ndarray, homing: bool) -> np.ndarray:
         xi = self.draw(-self.eta_frac, self.eta_frac, 3)

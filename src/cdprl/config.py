@@ -232,12 +232,29 @@ def _multiple(x: float, dt: float) -> bool:
     return n >= 1 and math.isclose(n * dt, x, rel_tol=1e-9, abs_tol=1e-12)
 
 
+def _non_finite(node: Any, key: str = "") -> tuple[str, float] | None:
+    """(key, value) of the first NaN or infinite number in a config tree (JSON Schema bounds let NaN
+    through: every comparison with it is false), or None."""
+    if isinstance(node, float) and not math.isfinite(node):
+        return key, node
+    items = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
+    for k, v in items:
+        found = _non_finite(v, f"{key}[{k}]" if isinstance(k, int) else f"{key}.{k}" if key else str(k))
+        if found:
+            return found
+    return None
+
+
 def check_consistency(cfg: dict[str, Any], source: str = "config") -> None:
     """Cross-field rules the schema cannot express; one-line :class:`ConfigError` naming the key."""
 
     def fail(key: str, msg: str) -> None:
         parts = tuple(int(p) if p.isdigit() else p for p in key.replace("[", ".").replace("]", "").split("."))
         raise ConfigError(f"{source}: {key}: {msg}", key=parts)
+
+    bad = _non_finite(cfg)
+    if bad:
+        fail(bad[0], f"{bad[1]} is not a finite number")
 
     col = cfg.get("collect")
     if col is not None:
