@@ -109,6 +109,13 @@ class IQLConfig:
         for name in ("policy_update_period", "batch_size", "epochs", "steps_per_epoch", "threads"):
             if int(getattr(self, name)) < 1:
                 raise bad(name, "must be >= 1")
+        if int(self.eval_batch_size) < 1:
+            raise bad("eval_batch_size", "must be >= 1")
+        for name in ("log_std_min", "log_std_max"):
+            if not math.isfinite(getattr(self, name)):
+                raise bad(name, "must be finite")
+        if self.log_std_min > self.log_std_max:
+            raise bad("log_std_min", f"must not exceed log_std_max = {self.log_std_max!r}")
         if not 0 < self.expectile < 1:
             raise bad("expectile", "must be in (0, 1)")
         if not 0 <= self.target_tau <= 1:
