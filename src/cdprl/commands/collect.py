@@ -6,7 +6,7 @@ import argparse
 import json
 
 from cdprl.collect import KINDS, collect_shard, finalise
-from cdprl.commands.common import add_config_argument, read_config
+from cdprl.commands.common import add_config_argument, check_outputs, read_config
 from cdprl.errors import CdprlError
 
 
@@ -26,6 +26,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    check_outputs(files=[args.out])
     if args.finalise:
         digest = finalise(args.finalise, args.out, args.transform, args.scale, args.shift)
         print(json.dumps({"out": args.out, "content_hash": digest}))

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cdprl.commands.common import add_config_argument, read_config
+from cdprl.commands.common import add_config_argument, check_outputs, read_config
 from cdprl.evaluate import CONTROLLERS, evaluate, write_rows
 from cdprl.io import atomic_path
 from cdprl.provenance import write_sidecar
@@ -27,6 +27,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     cfg = read_config(args.config)
+    check_outputs(files=[args.out, args.series, args.prov])
     rows, series = evaluate(cfg, args.controller, args.policy, args.label or args.controller, args.seed)
     write_rows(rows, args.out)
     Path(args.series).parent.mkdir(parents=True, exist_ok=True)

@@ -18,7 +18,7 @@ import argparse
 import json
 from collections.abc import Callable
 
-from cdprl.commands.common import add_config_argument, read_config
+from cdprl.commands.common import add_config_argument, check_outputs, read_config
 from cdprl.errors import CdprlError
 
 
@@ -47,7 +47,9 @@ def _check(args: argparse.Namespace) -> int:
     from cdprl.figures.datafile import write_csv
     from cdprl.generalise import TRAJ_COLUMNS, check
 
-    rows = check(read_config(args.config))
+    cfg = read_config(args.config)
+    check_outputs(files=[args.out])
+    rows = check(cfg)
     if not rows:
         raise CdprlError("generalise check: the config's generalisation section lists no trajectory")
     write_csv(args.out, TRAJ_COLUMNS, [[r[c] for c in TRAJ_COLUMNS] for r in rows])
@@ -65,6 +67,7 @@ def _run(args: argparse.Namespace) -> int:
     from cdprl.generalise import read_hull, run_lab, run_sim, write_table
 
     cfg = read_config(args.config)
+    check_outputs(files=[args.out])
     hull = read_hull(args.trajectories) if args.trajectories else None
     if args.controller == "drl" and not (args.policy and args.policy_name):
         raise CdprlError("generalise run: controller 'drl' needs --policy DIR and --policy-name NAME")

@@ -27,7 +27,7 @@ import json
 import sys
 from collections.abc import Callable
 
-from cdprl.commands.common import add_config_argument
+from cdprl.commands.common import add_config_argument, check_outputs
 from cdprl.errors import CdprlError
 
 
@@ -94,6 +94,7 @@ def _record(args: argparse.Namespace) -> int:
     from cdprl.lab.record import record_shard
 
     cfg = _config(args)
+    check_outputs(folders=[args.out])
     if cfg["lab"]["source"] != "emulated":
         raise CdprlError(
             f"lab.source is '{cfg['lab']['source']}': 'lab record' runs the emulated lab; for a real lab "
@@ -108,7 +109,9 @@ def _record(args: argparse.Namespace) -> int:
 def _dataset(args: argparse.Namespace) -> int:
     from cdprl.lab.build import build_dataset
 
-    print(json.dumps(build_dataset(_config(args), args.recordings, args.out, args.report)))
+    cfg = _config(args)
+    check_outputs(files=[args.out, args.report])
+    print(json.dumps(build_dataset(cfg, args.recordings, args.out, args.report)))
     return 0
 
 
@@ -116,6 +119,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from cdprl.lab.testline import evaluate_testline
 
     cfg, label = _config(args), args.label or args.controller
+    check_outputs(folders=[args.out])
     m = evaluate_testline(cfg, args.controller, args.policy, label, args.seed, args.out, args.dataset)
     print(json.dumps({k: m[k] for k in ("controller", "seed", "end_mm", "rms_mm")}))
     return 0

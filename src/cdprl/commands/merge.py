@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from cdprl.commands.common import check_outputs
 from cdprl.dataset import merge_datasets, read_dataset
 
 
@@ -13,6 +14,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    check_outputs(files=[args.out])
     digest = merge_datasets(args.inputs, args.out)
     ds = read_dataset(args.out)
     print(f"{args.out}: {ds.n} transitions, {ds.n_episodes} episodes, content_hash {digest}")

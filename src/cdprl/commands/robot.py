@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from cdprl.commands.common import check_outputs
 from cdprl.config import ConfigError, load_config, subset
 from cdprl.errors import CdprlError
 from cdprl.io import write_json_atomic
@@ -181,6 +182,7 @@ def main(args: argparse.Namespace) -> int:
     missing = [k for k in ("robot", "lab_robot", "trajectories", "collect") if k not in cfg]
     if missing:
         raise ConfigError(f"--config: missing section(s) {', '.join(missing)} needed by cdprl robot")
+    check_outputs(folders=[args.out, *([args.figdir] if args.figdir else [])])
     robots = {"simulation": load_robot(cfg["robot"]), "lab": load_robot(cfg["lab_robot"])}
     out = Path(args.out)
     report = feasibility_report(cfg, robots)

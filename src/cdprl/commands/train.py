@@ -83,9 +83,11 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
 
 
 def main(args: argparse.Namespace) -> int:
+    from cdprl.commands.common import check_outputs
     from cdprl.training import train  # torch import only when the command runs
 
     cfg = preset(args.preset, **parse_overrides(args.overrides))
+    check_outputs(folders=[args.out])
     summary = train(args.dataset, args.out, cfg, progress=not args.no_progress, resume=args.resume)
     print(json.dumps(summary["last"], sort_keys=False))
     return 0

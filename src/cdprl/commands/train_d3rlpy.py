@@ -13,6 +13,7 @@ import argparse
 import json
 from typing import Any
 
+from cdprl.commands.common import check_outputs
 from cdprl.commands.train import _parse_value
 from cdprl.errors import CdprlError
 
@@ -59,6 +60,7 @@ def main(args: argparse.Namespace) -> int:
 
     config_class(args.algo)  # a bad algo fails before anything is read
     settings = parse_settings(args.algo, args.overrides)
+    check_outputs(folders=[args.out])
     summary = train_d3rlpy(
         args.dataset, args.out, args.algo, seed=args.seed, progress=not args.no_progress, **settings
     )
