@@ -2,6 +2,8 @@
 
 ``--set`` takes any IQLConfig field; the value is parsed by the field's type (ints, floats, booleans
 ``true/false``, tuples as ``256,256``, optional values as ``none``). An unknown key is an error naming it.
+An explicit ``reward_scale`` / ``reward_shift`` under a preset whose ``reward_transform`` (the total) is
+set is refused rather than ignored: set ``reward_transform`` instead, or ``reward_transform=none`` first.
 """
 
 from __future__ import annotations
@@ -82,11 +84,27 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
     return out
 
 
+def check_reward_settings(name: str, overrides: dict[str, Any]) -> None:
+    """Refuse ``--set reward_scale`` / ``reward_shift`` while a total ``reward_transform`` is in force (the
+    preset's or an explicit one): that transform wins, so the explicit value would be silently unused."""
+    total = overrides.get("reward_transform", PRESETS[name].get("reward_transform"))
+    given = [k for k in ("reward_scale", "reward_shift") if k in overrides]
+    if given and total is not None:
+        src = "--set reward_transform" if "reward_transform" in overrides else f"preset '{name}'"
+        raise CdprlError(
+            f"--set {given[0]}={overrides[given[0]]}: {src} sets the total reward_transform "
+            f"{tuple(total)}, which decides the training rewards; set reward_transform=SCALE,SHIFT instead "
+            "(or reward_transform=none to use reward_scale/reward_shift on the stored rewards)"
+        )
+
+
 def main(args: argparse.Namespace) -> int:
     from cdprl.commands.common import check_outputs
     from cdprl.training import train  # torch import only when the command runs
 
-    cfg = preset(args.preset, **parse_overrides(args.overrides))
+    overrides = parse_overrides(args.overrides)
+    check_reward_settings(args.preset, overrides)
+    cfg = preset(args.preset, **overrides)
     check_outputs(folders=[args.out])
     summary = train(args.dataset, args.out, cfg, progress=not args.no_progress, resume=args.resume)
     print(json.dumps(summary["last"], sort_keys=False))
