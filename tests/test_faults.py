@@ -1,7 +1,8 @@
 """Fault injection: every probe of the reliability review, each asserting the specific error or behaviour.
 
 Groups: the live link's limits on the PLC's own state (2), strict inputs (3), per-episode fault isolation of
-the lab build (4), files and other holes (5). The counts are in README "Reliability".
+the lab build (4), files and other holes (5; 5b signals, a full disk, a read-only folder; 5c what the data
+and the settings must agree on). The counts are in README "Reliability".
 """
 
 from __future__ import annotations
@@ -399,3 +400,378 @@ def test_shell_rules_quote_every_path(tmp_path):
     for cmd in cmds:  # an unquoted path splits at the space into ".../with" and "space/out/..."
         tokens = shlex.split(cmd.replace("set -euo pipefail;", ""))
         assert stray not in tokens and not any(t.startswith("space/") for t in tokens), cmd
+
+
+# ---- 5b. files: signals, a full disk, a read-only folder ---------------------------------------------------
+def _cdprl(*args: str, **kw):
+    """``python -m cdprl.cli ARGS`` as a child process (stdout, stderr piped, text)."""
+    import subprocess
+    import sys
+
+    return subprocess.Popen(
+        [sys.executable, "-m", "cdprl.cli", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        stdin=subprocess.DEVNULL,
+        **kw,
+    )
+
+
+def test_sigterm_during_merge_removes_the_temporary_file(tmp_path):
+    import signal
+
+    from cdprl.dataset import synthetic_dataset, write_dataset
+
+    parts = [tmp_path / f"part{i}.h5" for i in range(2)]
+    for i, p in enumerate(parts):  # 2 x 50 000 rows: the gzip write of the merge takes seconds
+        write_dataset(p, *synthetic_dataset(n_episodes=100, steps=500, seed=i), compression=None)
+    out = tmp_path / "merged.h5"
+    proc = _cdprl("merge", "--out", str(out), *map(str, parts))
+    deadline = time.monotonic() + 60.0
+    while not list(tmp_path.glob(".merged.h5.*.tmp")):  # the merge is inside atomic_path: mid-write
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "the merge never started writing"
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert err.strip().splitlines() == ["cdprl merge: terminated (SIGTERM); its temporary files removed"]
+    assert not out.exists() and not list(tmp_path.glob(".*.tmp"))
+
+
+def test_a_rerun_removes_the_temporary_file_of_a_killed_writer(tmp_path):
+    import os
+    import signal
+    import sys
+
+    from cdprl.io import atomic_path, write_text_atomic
+
+    out = tmp_path / "result.json"
+    code = (
+        "import sys, time\nfrom cdprl.io import atomic_path\n"
+        f"with atomic_path({str(out)!r}) as tmp:\n"
+        "    tmp.write_text('half')\n    print(tmp, flush=True)\n    time.sleep(120)\n"
+    )
+    proc = _cdprl_python(sys.executable, code)
+    stale = proc.stdout.readline().strip()
+    proc.send_signal(signal.SIGKILL)  # no handler can run: the temporary file stays
+    proc.wait(timeout=30)
+    assert os.path.exists(stale) and not out.exists()
+    with atomic_path(tmp_path / "result.json") as live:  # a running writer's file (this process) stays
+        write_text_atomic(out, "{}\n")
+        assert live.exists() and not os.path.exists(stale)
+        live.write_text("[]\n")
+    assert out.read_text() == "[]\n" and not list(tmp_path.glob(".*.tmp"))
+
+
+def _cdprl_python(python: str, code: str):
+    import subprocess
+
+    return subprocess.Popen([python, "-c", code], stdout=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+
+
+def _h5py_disk_full(*args, **kwargs):
+    """What h5py raises when the device is full (its message for errno 28, as HDF5 reports a failed write)."""
+    raise OSError(
+        28,
+        "Unable to synchronously create dataset (file write failed: errno = 28, error message = "
+        "'No space left on device', total write size = 4096)",
+    )
+
+
+def test_a_full_disk_during_merge_is_one_line(tmp_path, monkeypatch, capsys):
+    import h5py
+
+    from cdprl.cli import main as cli
+    from cdprl.dataset import synthetic_dataset, write_dataset
+
+    part = tmp_path / "part.h5"
+    write_dataset(part, *synthetic_dataset())
+    monkeypatch.setattr(h5py.Group, "create_dataset", _h5py_disk_full)
+    out = tmp_path / "merged.h5"
+    assert cli(["merge", "--out", str(out), str(part)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"cdprl merge: error: {out}: no space left on device (nothing written under this name)"]
+    assert not out.exists() and not list(tmp_path.glob(".*.tmp"))
+
+
+def test_a_full_disk_during_training_is_one_line(tmp_path, monkeypatch):
+    import errno
+    import os
+    import pathlib
+
+    from cdprl.dataset import synthetic_dataset, write_dataset
+    from cdprl.iql import preset
+    from cdprl.training import train
+
+    data = tmp_path / "d.h5"
+    write_dataset(data, *synthetic_dataset(n_episodes=2, steps=20))
+
+    def full(self, *args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(pathlib.Path, "write_text", full)  # the log's write, at the end of epoch 1
+    cfg = preset("sim", epochs=1, steps_per_epoch=2, batch_size=16, hidden=(8, 8))
+    with pytest.raises(CdprlError, match=r"log\.csv: no space left on device \(nothing written"):
+        train(data, tmp_path / "run", cfg, progress=False)
+    assert not list((tmp_path / "run").glob(".*.tmp"))
+
+
+@pytest.fixture
+def readonly(tmp_path):
+    """A folder no file can be created in: mode 0555, or, for root (which ignores the mode), /sys."""
+    from pathlib import Path
+
+    d = tmp_path / "ro"
+    d.mkdir()
+    d.chmod(0o555)
+    try:
+        (d / "probe").touch()
+    except PermissionError:
+        yield d
+    else:
+        (d / "probe").unlink()
+        yield Path("/sys")
+    finally:
+        d.chmod(0o755)
+
+
+def test_a_read_only_output_folder_is_refused_before_the_compute(tmp_path, readonly, capsys):
+    from cdprl.cli import main as cli
+    from cdprl.dataset import synthetic_dataset, write_dataset
+
+    data = tmp_path / "d.h5"
+    write_dataset(data, *synthetic_dataset(n_episodes=2, steps=20))
+    cfg = "config/ci.yaml"
+    runs = {
+        "train": ["train", "--dataset", str(data), "--preset", "sim", "--out", str(readonly / "pol")],
+        "merge": ["merge", "--out", str(readonly / "m.h5"), str(data)],
+        "collect": ["collect", "--finalise", str(data), "--out", str(readonly / "f.h5")],
+        "evaluate": [
+            *("evaluate", "--config", cfg, "--controller", "open_loop"),
+            *("--out", str(tmp_path / "m.csv"), "--series", str(readonly / "s.npz")),
+        ],
+        "lab": [
+            "lab",
+            "evaluate",
+            "--config",
+            cfg,
+            "--controller",
+            "open_loop",
+            "--out",
+            str(readonly / "t"),
+        ],
+    }
+    for name, argv in runs.items():
+        t0 = time.monotonic()
+        assert cli(argv) == 1, name
+        (line,) = capsys.readouterr().err.strip().splitlines()
+        assert line.startswith(f"cdprl {name}: error: {readonly}/"), line
+        assert f"folder {readonly} is not writable" in line and "nothing was computed" in line, line
+        assert time.monotonic() - t0 < 10.0, name  # refused up front, not after the rollouts or epochs
+    assert not (tmp_path / "m.csv").exists()
+
+
+# ---- 5c. other holes: what the data and the settings must agree on ---------------------------------------
+def _kind_dataset(path, kind: str, seed: int = 0):
+    """A small dataset recording collection kind ``kind`` and the action bound, as collect and lab write."""
+    from cdprl.dataset import synthetic_dataset, write_dataset
+
+    arrays, infos, attrs = synthetic_dataset(n_episodes=2, steps=20, seed=seed)
+    infos["act_cum"] = np.zeros_like(infos["p"])
+    attrs["config"] = {"kind": kind, "mdp": {"action_bound_m": attrs["action_scale_m"]}}
+    write_dataset(path, arrays, infos, attrs)
+    return path
+
+
+def test_the_dataset_kind_must_fit_the_preset_and_the_controller(tmp_path, capsys):
+    from cdprl.cli import main as cli
+    from cdprl.dataset import merge_datasets
+
+    parts = [_kind_dataset(tmp_path / f"{k}.h5", k, i) for i, k in enumerate(("linear", "circular"))]
+    sim = tmp_path / "combined.h5"
+    merge_datasets(parts, sim)  # the kinds are those of the merged parts
+    exp = _kind_dataset(tmp_path / "exp.h5", "experiment")
+    train = ["train", "--no-progress", "--set", "epochs=1", "--set", "steps_per_epoch=1"]
+    cases = [
+        (
+            [*train, "--dataset", str(sim), "--preset", "experiment", "--out", str(tmp_path / "a")],
+            f"cdprl train: error: {sim}: a dataset of kind circular, linear, not for preset 'experiment' "
+            "(kinds experiment); use --preset sim",
+        ),
+        (
+            [*train, "--dataset", str(exp), "--preset", "sim", "--out", str(tmp_path / "b")],
+            f"cdprl train: error: {exp}: a dataset of kind experiment, not for preset 'sim' "
+            "(kinds circular, linear); use --preset experiment",
+        ),
+        (
+            [
+                *("lab", "evaluate", "--config", "config/ci.yaml", "--controller", "calibrated"),
+                *("--dataset", str(sim), "--out", str(tmp_path / "c")),
+            ],
+            f"cdprl lab: error: {sim}: controller 'calibrated' needs an experiment dataset (cdprl lab "
+            "dataset), this one is of kind circular, linear",
+        ),
+    ]
+    for argv, message in cases:
+        assert cli(argv) == 1
+        assert capsys.readouterr().err.strip().splitlines() == [message]
+    assert not any((tmp_path / d).exists() for d in "abc")
+
+
+def test_action_scale_m_is_covered_by_the_content_hash(tmp_path):
+    import h5py
+
+    from cdprl.dataset import content_hash, read_dataset, synthetic_dataset, write_dataset
+
+    p = tmp_path / "d.h5"
+    arrays, infos, attrs = synthetic_dataset(n_episodes=2, steps=20)
+    digest = write_dataset(p, arrays, infos, attrs)
+    assert digest == content_hash(arrays, infos, 3e-4) != content_hash(arrays, infos, 6e-4)
+    with h5py.File(p, "r+") as f:
+        assert f.attrs["format_version"] == 2
+        f.attrs["action_scale_m"] = 6e-4  # twice the metres per unit action: the arrays are unchanged
+    with pytest.raises(
+        CdprlError, match=r"content hash mismatch: the arrays or action_scale_m were modified"
+    ):
+        read_dataset(p)
+    with h5py.File(p, "r+") as f:  # a version-1 file (hash of the arrays alone) is still read
+        f.attrs["format_version"] = 1
+        f.attrs["content_hash"] = content_hash(arrays, infos, None)
+    assert read_dataset(p).attrs["action_scale_m"] == 6e-4
+    attrs["config"] = {"kind": "linear", "mdp": {"action_bound_m": 3e-4}}
+    with pytest.raises(
+        CdprlError, match=r"'action_scale_m' 0\.0006 m differs from the recorded config's mdp\.action_bound_m"
+    ):
+        write_dataset(tmp_path / "e.h5", arrays, infos, dict(attrs, action_scale_m=6e-4))
+
+
+def _tiny_policy(d, act_dim: int = 3):
+    """A real policy 30 -> 8 -> act_dim with zero weights."""
+    import torch
+
+    from cdprl.policy import save_policy
+
+    sd = {
+        "net.layers.0.weight": torch.zeros(8, 30),
+        "net.layers.0.bias": torch.zeros(8),
+        "net.layers.1.weight": torch.zeros(act_dim, 8),
+        "net.layers.1.bias": torch.zeros(act_dim),
+        "log_std": torch.zeros(act_dim),
+    }
+    meta = {"architecture": {"obs_dim": 30, "act_dim": act_dim, "hidden": [8]}, "action_scale_m": 3e-4}
+    return save_policy(d, sd, torch.zeros(30), torch.ones(30), meta)
+
+
+def test_sidecar_act_dim_and_hidden_are_checked(tmp_path, capsys):
+    import json
+
+    from cdprl.cli import main as cli
+    from cdprl.policy import load_policy
+
+    two = _tiny_policy(tmp_path / "two", act_dim=2)
+    assert load_policy(two).act_dim == 2  # a valid file; only a controller of this robot needs 3
+    argv = ["evaluate", "--config", "config/ci.yaml", "--controller", "drl", "--policy", str(two)]
+    assert cli([*argv, "--out", str(tmp_path / "m.csv"), "--series", str(tmp_path / "s.npz")]) == 1
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"cdprl evaluate: error: {two}/policy.json: policy: architecture.act_dim = 2, the controller needs 3 "
+        "(one compensation per axis x, y, z)"
+    ]
+    pol = _tiny_policy(tmp_path / "three")
+    side = pol / "policy.json"
+    meta = json.loads(side.read_text())
+    for bad in ("256,256", [], [8, 0], [8.0], [True]):
+        meta["architecture"]["hidden"] = bad
+        side.write_text(json.dumps(meta))
+        with pytest.raises(CdprlError) as exc:
+            load_policy(pol)
+        assert str(exc.value) == (
+            f"{side}: policy: architecture.hidden = {bad!r} must be a non-empty list of positive integers"
+        )
+
+
+def test_a_truncated_checkpoint_is_one_line(tmp_path):
+    from cdprl.dataset import synthetic_dataset, write_dataset
+    from cdprl.iql import preset
+    from cdprl.training import train
+
+    data = tmp_path / "d.h5"
+    write_dataset(data, *synthetic_dataset(n_episodes=2, steps=20))
+    out = tmp_path / "run"
+    tiny = dict(steps_per_epoch=2, batch_size=16, hidden=(8, 8))
+    train(data, out, preset("sim", epochs=1, **tiny), progress=False)
+    ckpt = out / "checkpoint.json"
+    _truncate(ckpt)
+    with pytest.raises(
+        CdprlError, match=r"checkpoint\.json: unreadable checkpoint \(truncated or not JSON: "
+    ):
+        train(data, out, preset("sim", epochs=2, **tiny), progress=False, resume=True)
+
+
+def test_non_finite_behaviour_settings_are_refused(tmp_path, capsys):
+    import json
+
+    from cdprl.behaviour import ExperimentBehaviour, SimBehaviour
+    from cdprl.cli import main as cli
+    from cdprl.config import ConfigError, load_config
+
+    cfg = load_config("config/ci.yaml")
+    cfg["collect"]["linear"]["eta"] = float("nan")  # JSON Schema's minimum: 0 lets NaN through
+    with pytest.raises(ConfigError, match=r"^config: collect\.linear\.eta: nan is not a finite number$"):
+        load_config(cfg)
+    argv = ["collect", "--config", json.dumps(cfg), "--kind", "linear", "--out", str(tmp_path / "s.h5")]
+    t0 = time.monotonic()
+    assert cli(argv) == 1
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "cdprl collect: error: --config: collect.linear.eta: nan is not a finite number"
+    ]
+    assert time.monotonic() - t0 < 10.0 and not (tmp_path / "s.h5").exists()  # before the rollouts
+    nan = float("nan")
+    for make, message in (
+        (lambda: SimBehaviour((0.0, 1e-4), eta=nan), r"collect: eta = nan must be a finite number >= 0"),
+        (lambda: SimBehaviour((0.0, nan)), r"collect: m_range \[0\.0, nan\] must be finite with low <= high"),
+        (lambda: SimBehaviour((1e-4, 0.0)), r"m_range \[0\.0001, 0\.0\] must be finite with low <= high"),
+        (lambda: ExperimentBehaviour((0.0, 1.0), eta_frac=-0.1), r"eta_frac = -0\.1 must be a finite"),
+        (lambda: SimBehaviour((0.0, 1e-4), walk_frac=float("inf")), r"walk_frac = inf must be a finite"),
+    ):
+        with pytest.raises(CdprlError, match=message):
+            make()
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (
+            dict(log_std_min=3.0, log_std_max=2.0),
+            r"IQLConfig\.log_std_min = 3\.0: must not exceed log_std_max = 2\.0",
+        ),
+        (dict(log_std_max=float("nan")), r"IQLConfig\.log_std_max = nan: must be finite"),
+        (dict(eval_batch_size=0), r"IQLConfig\.eval_batch_size = 0: must be >= 1"),
+    ],
+    ids=["log_std order", "log_std nan", "eval_batch_size 0"],
+)
+def test_iql_settings_are_refused(overrides, message):
+    from cdprl.iql import preset
+
+    with pytest.raises(CdprlError, match=rf"^{message}$"):
+        preset("sim", **overrides)
+
+
+def test_explicit_reward_settings_under_a_total_transform_are_refused(tmp_path, capsys):
+    from cdprl.cli import main as cli
+    from cdprl.commands.train import check_reward_settings
+
+    data = _kind_dataset(tmp_path / "exp.h5", "experiment")
+    argv = ["train", "--dataset", str(data), "--preset", "experiment", "--out", str(tmp_path / "p")]
+    assert cli([*argv, "--set", "reward_scale=1", "--set", "reward_shift=0"]) == 1
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "cdprl train: error: --set reward_scale=1.0: preset 'experiment' sets the total reward_transform "
+        "(0.04, 2.8), which decides the training rewards; set reward_transform=SCALE,SHIFT instead "
+        "(or reward_transform=none to use reward_scale/reward_shift on the stored rewards)"
+    ]
+    assert not (tmp_path / "p").exists()
+    with pytest.raises(CdprlError, match=r"--set reward_shift=0\.0: --set reward_transform sets the total"):
+        check_reward_settings("sim", {"reward_transform": (1.0, 0.0), "reward_shift": 0.0})
+    check_reward_settings("experiment", {"reward_transform": None, "reward_scale": 2.0})  # no total: used
+    check_reward_settings("sim", {"reward_scale": 2.0, "reward_shift": 0.5})
