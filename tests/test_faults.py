@@ -152,17 +152,24 @@ def test_a_second_live_loop_on_the_same_plc_is_refused(tmp_path, monkeypatch):
             AdsPlcLink(plc.net_id, plc.ip, timeout_ms=30) as b,
         ):
             first = LiveLoop(a, lambda obs: np.full(3, 1e-5), observation=plant_observation())
-            out: list = []
-            th = threading.Thread(target=lambda: out.append(first.run(50)))  # 2 s of 40 ms cycles
+            entered, release, out = threading.Event(), threading.Event(), []
+
+            def running(n_cycles):  # the first loop's cycles, held open until the second loop has tried
+                entered.set()
+                release.wait(30.0)
+                return "ran"
+
+            monkeypatch.setattr(first, "_run", running)  # run() takes the real lock around it
+            th = threading.Thread(target=lambda: out.append(first.run(50)))
             th.start()
-            deadline = time.monotonic() + 30.0  # wait for the first loop's lock, not a fixed time
-            while not any(f.stat().st_size for f in tmp_path.glob("plc-*.lock")):
-                assert time.monotonic() < deadline, "the first live loop never took the PLC lock"
-                time.sleep(0.005)
-            with pytest.raises(SafetyError, match=r"another live loop is driving it"):
-                LiveLoop(b, lambda obs: np.full(3, 1e-5), observation=plant_observation()).run(3)
+            try:
+                assert entered.wait(30.0), "the first live loop never started"
+                with pytest.raises(SafetyError, match=r"another live loop is driving it"):
+                    LiveLoop(b, lambda obs: np.full(3, 1e-5), observation=plant_observation()).run(3)
+            finally:
+                release.set()
             th.join()
-            assert not out[0].stopped and len(out[0].records) == 50
+            assert out == ["ran"]
             assert (
                 not LiveLoop(b, lambda obs: np.zeros(3), observation=plant_observation()).run(2).stopped
             )  # released after the first
