@@ -44,15 +44,17 @@ def test_feature_columns_follow_the_listed_order():
         feature_columns(30, ["enc_delta"], "xyz_delta")
 
 
-def test_fast_update_is_the_reference_update_with_a_gain_head():
+@pytest.mark.parametrize("actor_hidden", [None, ()])
+def test_fast_update_is_the_reference_update_with_a_gain_head(actor_hidden):
     """20 steps from the same start and batches: hand-written gradients through μ = tanh(f) ⊙ g_max u
     equal autograd's, and the gain changes the trained actor (the head is not a no-op)."""
     torch.set_num_threads(1)
     mean, std = torch.linspace(-1, 1, 33), torch.linspace(0.5, 2, 33)
-    cfg = _gain_cfg(hidden=(32, 32), policy_lr=3e-4, value_lr=3e-4, seed=2)
+    cfg = _gain_cfg(hidden=(32, 32), policy_lr=3e-4, value_lr=3e-4, seed=2, actor_hidden=actor_hidden)
     fast = IQL(33, 3, cfg, mean, std, ActorGain((30, 31, 32), 3e-4))
     ref = ReferenceIQL(slow := copy.deepcopy(fast))
-    plain = IQL(33, 3, IQLConfig(hidden=(32, 32), policy_lr=3e-4, value_lr=3e-4, seed=2), mean, std)
+    plain_cfg = IQLConfig(hidden=(32, 32), policy_lr=3e-4, value_lr=3e-4, seed=2, actor_hidden=actor_hidden)
+    plain = IQL(33, 3, plain_cfg, mean, std)
     for k in range(20):
         for m in (fast, ref, plain):
             m.update(_batch(k))
@@ -96,7 +98,8 @@ def _gain_dataset(tmp_path, steps: int = 60, episodes: int = 6):
     return tmp_path / "gain.h5", d, bound
 
 
-def test_cloned_gain_is_recovered_zero_at_rest_and_linear_beyond_the_data(tmp_path):
+@pytest.mark.parametrize("actor_hidden", [None, ()])  # 2 x 32 ReLU (the critics' widths), or affine
+def test_cloned_gain_is_recovered_zero_at_rest_and_linear_beyond_the_data(tmp_path, actor_hidden):
     from cdprl.policy import load_policy
     from cdprl.training import train
 
@@ -105,10 +108,12 @@ def test_cloned_gain_is_recovered_zero_at_rest_and_linear_beyond_the_data(tmp_pa
     cfg = _gain_cfg(
         hidden=(32, 32), epochs=6, steps_per_epoch=250, batch_size=64, eval_batch_size=64,
         policy_lr=3e-3, value_lr=3e-4, beta=0.01, actor_exclude_obs=drop, critic_exclude_obs=drop,
+        actor_hidden=actor_hidden,
     )  # fmt: skip
     train(path, tmp_path / "run", cfg, progress=False)
     pol = load_policy(tmp_path / "run")
     assert pol.meta["architecture"]["gain"] == {"feature": "xyz_delta", "columns": [30, 31, 32], "max": 0.05}
+    assert len(pol.module.layers) == (1 if actor_hidden == () else 3)
     robot = load_robot(ROBOT)
     from cdprl.kinematics import inverse_kinematics
 

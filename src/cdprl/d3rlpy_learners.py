@@ -124,7 +124,9 @@ def settings_from_iql(algo: str, iql: Mapping[str, Any]) -> dict[str, Any]:
     mapping (d3rlpy field names) is applied last.
     """
     check_algo(algo)
-    unsupported = [k for k in ("obs_features", "critic_exclude_obs", "actor_gain") if iql.get(k)]
+    unsupported = [
+        k for k in ("obs_features", "critic_exclude_obs", "actor_gain", "actor_hidden") if iql.get(k)
+    ]
     if unsupported:
         raise CdprlError(f"iql.experiment.{unsupported[0]}: the d3rlpy learners do not have it (use cdprl)")
     out = {_FROM_IQL_COMMON[k]: v for k, v in iql.items() if k in _FROM_IQL_COMMON}

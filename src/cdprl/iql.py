@@ -50,6 +50,9 @@ class IQLConfig:
 
     # networks: 2 x 256 ReLU MLPs for the policy, the two Q (+ targets) and V (Table 1)
     hidden: tuple[int, ...] = (256, 256)
+    # the policy's hidden widths when they differ from the critics' (None: ``hidden``); () is a policy
+    # linear in its inputs (with the gain head: a gain affine in the state, tanh-bounded)
+    actor_hidden: tuple[int, ...] | None = None
     log_std_min: float = -5.0  # state-independent log-std of the Gaussian policy, clamped to [min, max]
     log_std_max: float = 2.0
     # IQL
@@ -127,6 +130,8 @@ class IQLConfig:
                 raise bad(name, "must be > 0")
         if not self.hidden or min(self.hidden) < 1:
             raise bad("hidden", "must be a non-empty tuple of positive widths")
+        if self.actor_hidden is not None and any(int(h) < 1 for h in self.actor_hidden):
+            raise bad("actor_hidden", "must be a tuple of positive widths (empty: a linear policy)")
         for name in ("actor_exclude_obs", "critic_exclude_obs"):
             if any(int(i) < 0 for i in getattr(self, name)):
                 raise bad(name, "indices must be >= 0")
@@ -473,7 +478,8 @@ class IQL:
         self.critic_columns = input_columns(obs_dim, config.critic_exclude_obs, "critic_exclude_obs")
         self._critic_idx = torch.tensor(self.critic_columns, dtype=torch.long)
         n_in, n_c = len(self.actor_columns), len(self.critic_columns)
-        self.actor = GaussianPolicy(n_in, act_dim, h, gen, (config.log_std_min, config.log_std_max))
+        h_pi = h if config.actor_hidden is None else tuple(config.actor_hidden)
+        self.actor = GaussianPolicy(n_in, act_dim, h_pi, gen, (config.log_std_min, config.log_std_max))
         self.q = TwinQ(n_c, act_dim, h, gen)
         self.v = ValueFunction(n_c, h, gen)
         self.q_target = copy.deepcopy(self.q).requires_grad_(False)

@@ -248,7 +248,7 @@ def _positive_int(x: Any) -> bool:
 
 def check_architecture(arch: Any, act_dim: int | None = None) -> None:
     """The sidecar's ``architecture``: obs_dim and act_dim positive integers (act_dim equal to ``act_dim``
-    when given), hidden a non-empty list of positive integer widths."""
+    when given), hidden a list of positive integer widths (empty: a linear policy)."""
     if not isinstance(arch, dict):
         raise CdprlError(f"policy: architecture must be an object, got {arch!r}")
     for key in ("obs_dim", "act_dim", "hidden"):
@@ -258,10 +258,8 @@ def check_architecture(arch: Any, act_dim: int | None = None) -> None:
         if not _positive_int(arch[key]):
             raise CdprlError(f"policy: architecture.{key} = {arch[key]!r} must be a positive integer")
     hidden = arch["hidden"]
-    if not isinstance(hidden, list) or not hidden or not all(_positive_int(h) for h in hidden):
-        raise CdprlError(
-            f"policy: architecture.hidden = {hidden!r} must be a non-empty list of positive integers"
-        )
+    if not isinstance(hidden, list) or not all(_positive_int(h) for h in hidden):
+        raise CdprlError(f"policy: architecture.hidden = {hidden!r} must be a list of positive integers")
     if act_dim is not None and arch["act_dim"] != act_dim:
         raise CdprlError(
             f"policy: architecture.act_dim = {arch['act_dim']}, the controller needs {act_dim} "

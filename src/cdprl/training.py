@@ -427,7 +427,7 @@ def _export(out: Path, iql: IQL, data: Data, ds: Dataset, config: IQLConfig) -> 
         **arch_entries(config.obs_features, data.derived),
         "input_columns": iql.actor_columns,
         "act_dim": data.act_dim,
-        "hidden": list(config.hidden),
+        "hidden": list(config.hidden if config.actor_hidden is None else config.actor_hidden),
         "activation": "relu",
         "log_std_range": [config.log_std_min, config.log_std_max],
     }

@@ -185,8 +185,10 @@ def experiment_train_args(seed):
 
 
 def _set_value(v):
-    """A config value as ``cdprl train --set`` text (lists comma-joined, no spaces)."""
-    return ",".join(str(x) for x in v) if isinstance(v, (list, tuple)) else v
+    """A config value as ``cdprl train --set`` text (lists comma-joined, no spaces; an empty list "()")."""
+    if isinstance(v, (list, tuple)):
+        return ",".join(str(x) for x in v) if v else "()"
+    return v
 
 
 # ---- lab stage (workflow/rules/lab.smk) ----------------------------------------------------------------

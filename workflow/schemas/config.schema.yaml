@@ -75,6 +75,10 @@ $defs:
         description: bound of the gain head's per-axis gain (dimensionless)
         type: number
         exclusiveMinimum: 0
+      actor_hidden:
+        description: "the policy's hidden widths when they differ from iql.hidden (the critics'); [] = a policy linear in its inputs (with actor_gain: a gain affine in the state)"
+        type: array
+        items: {type: integer, minimum: 1}
   iql_experiment_overrides:
     source: "Table 1, §4 (IQL)"
     unset: "the preset's (cdprl.iql.PRESETS)"
@@ -116,6 +120,10 @@ $defs:
         description: bound of the gain head's per-axis gain (dimensionless)
         type: number
         exclusiveMinimum: 0
+      actor_hidden:
+        description: "the policy's hidden widths when they differ from iql.hidden (the critics'); [] = a policy linear in its inputs (with actor_gain: a gain affine in the state)"
+        type: array
+        items: {type: integer, minimum: 1}
       learner:
         source: "study H3 (other offline-RL algorithms)"
         description: >-
