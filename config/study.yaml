@@ -171,3 +171,14 @@ rows:
       written after H7-beta20: 50 instead of 6 draws of m per path put draws nearer m* at every state and
       average the weighted m over more episodes: below H7-beta20 with a narrower spread
     end_ratio: [0.2, 0.45]
+  - id: H8
+    overlay: config/designs/gain_affine.yaml
+    change: >-
+      as H7-beta20 with a gain affine in the reference position (actor_hidden [], 12 parameters)
+      instead of a 2 x 256 gain network
+    prediction: >-
+      written after H7-beta20's held-out run (test line 0.45, held-out lab lines 0.97, 3 of 8 lines worse
+      than open loop): the 2 x 256 gain is arbitrary away from the training paths; the eq. (15) gap is
+      close to linear (the constant calibrated m* gets 0.85 mm), so an affine gain loses nothing on the
+      test line and cannot bend on the held-out lines: test line 0.3-0.6, held-out lab mean 0.4-0.7
+    end_ratio: [0.3, 0.6]
