@@ -28,7 +28,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "figures": ("cdprl.commands.figures", "draw a figure or table from its data file"),
     "lab": ("cdprl.commands.lab", "hardware stage: record | match | dataset | evaluate"),
     "runs": ("cdprl.commands.runs", "index and diff runs"),
-    "bench": ("cdprl.commands.bench", "benchmarks: kinematics | plant | collect | iql | lab | generalise"),
+    "bench": (
+        "cdprl.commands.bench",
+        "benchmarks: kinematics | plant | collect | iql | lab | generalise | reproduce",
+    ),
     "diagnose": (
         "cdprl.commands.diagnose",
         "diagnostics: bc (filtered behaviour cloning in closed loop) | advantages (IQL's learning signal)",
