@@ -9,7 +9,8 @@ medians of the blocks are reported (the 2 cores are shared with other work: sing
 
 ``gflop_per_step`` counts the GEMMs of one ``sim`` step (forward and backward of every network, policy every
 3rd step); ``fp32_gemm_cap_steps_per_s`` times exactly those GEMMs alone (torch.baddbmm / bmm, fp32, the same
-threads): no fp32 implementation of this workload can run faster on the machine.
+threads): no fp32 implementation of this workload can run faster on the machine. ``fp32_efficiency`` =
+``steps_per_s`` / ``fp32_gemm_cap_steps_per_s`` (medians of the same run; 1 = the ceiling).
 
 The paper's figure ``paper_t4_s_per_epoch`` = 5.4 s per 600-step epoch on a Tesla T4 (Chen et al., §4.3)
 is quoted, not measured.
@@ -30,6 +31,7 @@ import numpy as np
 import torch
 
 from cdprl.dataset import read_dataset, synthetic_dataset, write_dataset
+from cdprl.errors import CdprlError
 from cdprl.iql import IQL, preset
 from cdprl.training import Data, tune_malloc
 
@@ -121,6 +123,13 @@ def _gemm_cap(obs_dim: int, act_dim: int):
     return (flops(every) + flops(third) / 3) / 1e9, steps
 
 
+def fp32_efficiency(steps_per_s: float, cap_steps_per_s: float) -> float:
+    """Share of the fp32 GEMM ceiling reached: steps/s over the GEMMs-alone steps/s of the same run."""
+    if not cap_steps_per_s > 0:
+        raise CdprlError(f"fp32_gemm_cap_steps_per_s: {cap_steps_per_s} must be > 0")
+    return steps_per_s / cap_steps_per_s
+
+
 def _rate(fn, n: int) -> float:
     t = time.perf_counter()
     fn(n)
@@ -170,6 +179,7 @@ def run() -> dict[str, Any]:
         "speedup_vs_d3rlpy_policy_every_step": round(med["pi1"] / med["d3rlpy"], 2),
         "gflop_per_step": round(gflop, 3),
         "fp32_gemm_cap_steps_per_s": round(med["gemm"], 1),
+        "fp32_efficiency": round(fp32_efficiency(sps, med["gemm"]), 3),
         "fp32_gemm_cap_paper_scale_minutes": round(300 * 600 / med["gemm"] / 60, 1),
         "d3rlpy_version": d3_version,
         "torch_version": torch.__version__,
