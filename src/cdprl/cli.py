@@ -36,6 +36,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "cdprl.commands.diagnose",
         "diagnostics: bc (filtered behaviour cloning in closed loop) | advantages (IQL's learning signal)",
     ),
+    "record": ("cdprl.commands.record", "results record: summary, tables, small figures, record.json"),
     "study": ("cdprl.commands.study", "the learned-compensation study: hypothesis table and figure"),
     "config-reference": (
         "cdprl.commands.config_reference",

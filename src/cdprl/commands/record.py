@@ -1,0 +1,31 @@
+"""``cdprl record --from RESULTS --to DIR [--configfile CONFIG]``: write the results record of a results tree.
+
+The record (summary.md, the tables, small PNGs of the figures, record.json with the commit, config hashes,
+machine, wall time per stage and which stages are complete) is described in :mod:`cdprl.record`.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from cdprl.record import MAX_WIDTH_PX, write_record
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--from", dest="results", required=True, help="results tree (the workflow's outdir)")
+    p.add_argument("--to", required=True, help="record folder, e.g. docs/results/paper")
+    p.add_argument(
+        "--configfile", default="config/config.yaml", help="the config the results were produced with"
+    )
+    p.add_argument("--max-width", type=int, default=MAX_WIDTH_PX, help="PNG width limit [px]")
+
+
+def main(args: argparse.Namespace) -> int:
+    rec = write_record(args.results, args.to, args.configfile, max_width=args.max_width)
+    done = ", ".join(rec["stages_complete"]) or "none"
+    missing = ", ".join(rec["stages_missing"]) or "none"
+    print(
+        f"cdprl record: {len(rec['files'])} files + record.json in {args.to}"
+        f" (commit {rec['git_commit'][:12]}); stages complete: {done}; missing: {missing}"
+    )
+    return 0

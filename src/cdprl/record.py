@@ -1,0 +1,255 @@
+"""The results record: a committed, self-describing copy of a finished (or partly finished) results tree.
+
+``write_record(results, to)`` writes into ``to``:
+
+* ``summary.md`` (the claims with their verdicts) copied from ``results/summary.md`` (required);
+* ``tables/``: every ``*.md`` and ``*.csv`` under ``results/tables`` (sub-folders kept);
+* ``figures/``: every ``*.png`` under ``results/figures``, downscaled to at most ``MAX_WIDTH_PX`` wide;
+* ``record.json``: the code's git commit and the config hashes read from the results' provenance sidecars
+  (``*.prov.json``, :mod:`cdprl.provenance`), the machine, the wall time per stage summed from the
+  Snakemake benchmark files (``results/benchmarks/STAGE/**/*.tsv``, column ``s``) and which stages are
+  complete: a stage is complete when no output file of its rules is missing in
+  ``snakemake --summary --config outdir=RESULTS`` for the given config.
+
+The command is the record's only writer: ``record.json`` lists every file written, and the files an
+earlier record in ``to`` listed that this one does not write are removed.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+from cdprl.errors import CdprlError
+from cdprl.io import write_json_atomic, write_text_atomic
+
+MAX_WIDTH_PX = 1200
+FORMAT = "cdprl-record-1"
+
+
+def _stage(rule: str) -> str:
+    from cdprl.bench.reproduce import STAGE_OF_RULE
+
+    return STAGE_OF_RULE.get(rule, "figures")
+
+
+def read_sidecars(results: Path) -> list[dict[str, Any]]:
+    """Every ``*.prov.json`` under ``results`` (path relative to it under ``"path"``)."""
+    out = []
+    for p in sorted(results.rglob("*.prov.json")):
+        try:
+            rec = json.loads(p.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise CdprlError(f"{p}: unreadable provenance sidecar ({exc})") from None
+        if not isinstance(rec, dict) or "rule" not in rec:
+            raise CdprlError(f"{p}: not a provenance sidecar (no 'rule')")
+        out.append({**rec, "path": str(p.relative_to(results))})
+    return out
+
+
+def provenance(results: Path, sidecars: list[dict[str, Any]]) -> dict[str, Any]:
+    """git commit(s) and config hashes from the sidecars; HEAD (flagged) when none records a commit."""
+    from cdprl.provenance import git_state
+
+    commits: dict[str, list[str]] = {}
+    dirty = False
+    for s in sidecars:
+        if s.get("git_commit"):
+            commits.setdefault(s["git_commit"], []).append(s["path"])
+            dirty |= bool(s.get("git_dirty"))
+    if commits:
+        tables = next((s for s in sidecars if s["path"] == "tables/tables.prov.json"), None)
+        main = tables["git_commit"] if tables and tables.get("git_commit") else None
+        if main is None:
+            main = Counter({c: len(v) for c, v in commits.items()}).most_common(1)[0][0]
+        src = "provenance sidecars" + (" (the tables rule's)" if tables else " (the most common)")
+    else:
+        main, _ = git_state()
+        if main is None:
+            raise CdprlError(f"{results}: no sidecar records a git commit and this checkout is not in git")
+        src = "HEAD when the record was written: no provenance sidecar records a commit"
+        commits, dirty = {main: []}, False
+    md5: dict[str, str] = {}
+    for s in sidecars:
+        if "config_md5" in s:
+            md5[s["path"]] = s["config_md5"]
+    return {
+        "git_commit": main,
+        "git_commit_source": src,
+        "git_commits": {c: sorted(v) for c, v in commits.items()},
+        "git_dirty": dirty,
+        "config_md5": md5,
+    }
+
+
+def _cpu_model() -> str | None:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or None
+
+
+def _mem_bytes() -> int | None:
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemTotal:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+def machine(sidecars: list[dict[str, Any]]) -> dict[str, Any]:
+    """This host (CPU model, logical cores, memory) and the versions the results were produced with
+    (python, torch, platform: from the sidecars when they record them, else this interpreter's)."""
+    from cdprl.provenance import package_versions
+
+    with_pk = [s for s in sidecars if s.get("packages")]
+    if with_pk:
+        last = with_pk[-1]
+        py, pk, plat, src = last.get("python"), last["packages"], last.get("platform"), "provenance sidecars"
+    else:
+        py, pk, plat, src = platform.python_version(), package_versions(), platform.platform(), "this host"
+    return {
+        "cpu_model": _cpu_model(),
+        "logical_cores": os.cpu_count(),
+        "memory_bytes": _mem_bytes(),
+        "python": py,
+        "torch": pk.get("torch"),
+        "packages": pk,
+        "platform": plat,
+        "versions_source": src,
+        "host_note": "CPU, cores and memory are those of the host that wrote the record",
+    }
+
+
+def stage_wall_times(results: Path) -> dict[str, dict[str, float | int]]:
+    """Per stage (the folder under ``results/benchmarks``): jobs, summed wall ``s`` and ``cpu_time``."""
+    out: dict[str, dict[str, float | int]] = {}
+    root = results / "benchmarks"
+    for p in sorted(root.rglob("*.tsv")) if root.is_dir() else []:
+        stage = p.relative_to(root).parts[0] if len(p.relative_to(root).parts) > 1 else "other"
+        with p.open(newline="") as f:
+            rows = list(csv.DictReader(f, delimiter="\t"))
+        if not rows or "s" not in rows[0]:
+            raise CdprlError(f"{p}: not a Snakemake benchmark file (no 's' column or no row)")
+        st = out.setdefault(stage, {"jobs": 0, "wall_s": 0.0, "cpu_time_s": 0.0})
+        try:
+            st["wall_s"] += float(rows[-1]["s"])
+            cpu = rows[-1].get("cpu_time", "")
+            st["cpu_time_s"] += float(cpu) if cpu not in ("", "NA", "-") else 0.0
+        except ValueError:
+            raise CdprlError(f"{p}: non-numeric wall time {rows[-1]['s']!r}") from None
+        st["jobs"] += 1
+    return {k: {**v, "wall_h": v["wall_s"] / 3600} for k, v in out.items()}
+
+
+def stage_status(results: Path, root: Path, configfile: str) -> dict[str, Any]:
+    """Per stage: missing output files by rule, from ``snakemake --summary`` with ``outdir`` = ``results``."""
+    cmd = [sys.executable, "-m", "snakemake", "--summary", "--nolock", "--configfile", configfile]
+    cmd += ["--config", f"outdir={results}"]
+    res = subprocess.run(cmd, cwd=root, capture_output=True, text=True, check=False)
+    if res.returncode != 0:
+        tail = (res.stderr.strip().splitlines() or ["?"])[-1]
+        raise CdprlError(f"{configfile}: snakemake --summary failed: {tail}")
+    rows = list(csv.DictReader(res.stdout.splitlines(), delimiter="\t"))
+    if not rows or "status" not in rows[0] or "rule" not in rows[0]:
+        raise CdprlError("snakemake --summary: no rule/status table in its output (format changed?)")
+    missing: dict[str, list[str]] = {}
+    stages: set[str] = set()
+    for r in rows:
+        st = _stage(r["rule"])
+        stages.add(st)
+        if r["status"] == "missing":
+            path = os.path.relpath(r["output_file"], results)
+            missing.setdefault(st, []).append(path)
+    return {
+        "stages_complete": sorted(stages - set(missing)),
+        "stages_missing": sorted(missing),
+        "missing_outputs": {k: sorted(v) for k, v in sorted(missing.items())},
+    }
+
+
+def _png_small(src: Path, dst: Path, max_width: int) -> tuple[int, int]:
+    from PIL import Image
+
+    with Image.open(src) as im:
+        im.load()
+        w, h = im.size
+        if w > max_width:
+            im = im.resize((max_width, max(1, round(h * max_width / w))), Image.Resampling.LANCZOS)
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        tmp = dst.with_name(dst.name + ".tmp")
+        im.save(tmp, format="PNG", optimize=True)
+        os.replace(tmp, dst)
+        return im.size
+
+
+def write_record(
+    results: str | os.PathLike,
+    to: str | os.PathLike,
+    configfile: str = "config/config.yaml",
+    root: str | os.PathLike | None = None,
+    max_width: int = MAX_WIDTH_PX,
+) -> dict[str, Any]:
+    """Write the record of ``results`` into ``to`` (see the module docstring); returns record.json."""
+    from cdprl.bench.collect import _ci_config
+
+    results, to = Path(results).resolve(), Path(to)
+    root = Path(root) if root is not None else _ci_config().parents[1]
+    summary = results / "summary.md"
+    if not summary.is_file():
+        raise CdprlError(f"{summary}: not found (the tables stage has not finished; nothing to record)")
+    if to.resolve() == results or results in to.resolve().parents:
+        raise CdprlError(f"--to {to}: must not be inside the results tree {results}")
+    sidecars = read_sidecars(results)
+    written: list[str] = []
+    to.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(to / "summary.md", summary.read_text())
+    written.append("summary.md")
+    tables = results / "tables"
+    for p in sorted(tables.rglob("*")) if tables.is_dir() else []:
+        if p.is_file() and p.suffix in (".md", ".csv"):
+            rel = Path("tables") / p.relative_to(tables)
+            (to / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(p, to / rel)
+            written.append(rel.as_posix())
+    figures = results / "figures"
+    sizes = {}
+    for p in sorted(figures.rglob("*.png")) if figures.is_dir() else []:
+        rel = Path("figures") / p.relative_to(figures)
+        sizes[rel.as_posix()] = list(_png_small(p, to / rel, max_width))
+        written.append(rel.as_posix())
+    rec = {
+        "format": FORMAT,
+        "results_dir": str(results),
+        "config": configfile,
+        **provenance(results, sidecars),
+        "machine": machine(sidecars),
+        "wall_time_per_stage": stage_wall_times(results),
+        **stage_status(results, root, configfile),
+        "figure_sizes_px": sizes,
+        "files": sorted(written),
+        "writer": "cdprl record --from RESULTS --to DIR (no hand edits)",
+    }
+    old = to / "record.json"  # an earlier record's files that this one does not write (only those)
+    if old.is_file():
+        try:
+            stale = set(json.loads(old.read_text()).get("files", [])) - set(written)
+        except json.JSONDecodeError:
+            raise CdprlError(f"{old}: unreadable earlier record") from None
+        for rel in sorted(stale):
+            (to / rel).unlink(missing_ok=True)
+    write_json_atomic(to / "record.json", rec)
+    return rec

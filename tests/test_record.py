@@ -1,0 +1,135 @@
+"""cdprl record: a results record from a small results tree of the real layout; the committed record."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import pytest
+
+from cdprl.provenance import config_md5, git_state, write_sidecar
+
+ROOT = Path(__file__).resolve().parents[1]
+RECORD = ROOT / "docs" / "results" / "paper"
+
+
+def _cdprl(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "cdprl.cli", *args], capture_output=True, text=True, cwd=ROOT, check=False
+    )
+
+
+def _tree(res: Path) -> None:
+    (res / "tables" / "sim").mkdir(parents=True)
+    (res / "summary.md").write_text("# Summary\n\nC1: supported\n")
+    (res / "tables" / "results_table.csv").write_text("controller,rmse_mm\nopen_loop,1.5\n")
+    (res / "tables" / "results_table.md").write_text(
+        "| controller | rmse_mm |\n|---|---|\n| open_loop | 1.5 |\n"
+    )
+    (res / "tables" / "sim" / "summary.md").write_text("# sim\n")
+    (res / "figures").mkdir()
+    fig = plt.figure(figsize=(16, 4), dpi=100)  # 1600 x 400 px
+    plt.plot([0, 1], [0, 1])
+    fig.savefig(res / "figures" / "fig8a.png", dpi=100)
+    plt.close(fig)
+    fig = plt.figure(figsize=(3, 2), dpi=100)  # 300 x 200 px: kept as is
+    fig.savefig(res / "figures" / "fig9_returns.png", dpi=100)
+    plt.close(fig)
+    for stage, name, s in (
+        ("collect", "linear_0", 12.5),
+        ("collect", "linear_1", 7.5),
+        ("train", "a", 100.0),
+    ):
+        (res / "benchmarks" / stage).mkdir(parents=True, exist_ok=True)
+        (res / "benchmarks" / stage / f"{name}.tsv").write_text(
+            "s\th:m:s\tmax_rss\tmax_vms\tmax_uss\tmax_pss\tio_in\tio_out\tmean_load\tcpu_time\n"
+            f"{s}\t0:00:{int(s):02d}\t131.24\t389.07\t77.38\t99.29\t0.00\t18.52\t81.17\t{s / 2}\n"
+        )
+    # the robot stage complete: its four outputs present (the sidecar by cdprl.provenance's writer)
+    (res / "robot").mkdir()
+    (res / "robot" / "feasibility.json").write_text("{}\n")
+    (res / "figures" / "fig2_robot.json").write_text("{}\n")
+    (res / "figures" / "fig7_trajectories.csv").write_text("t\n")
+    write_sidecar(res / "robot" / "feasibility.prov.json", "robot", {"robot": "ipanema2_caspr"})
+    write_sidecar(res / "tables" / "tables.prov.json", "figure:tables", {"name": "tables"})
+
+
+def test_record_from_a_results_tree(tmp_path):
+    from PIL import Image
+
+    res, out = tmp_path / "results", tmp_path / "record"
+    _tree(res)
+    r = _cdprl("record", "--from", str(res), "--to", str(out), "--configfile", "config/config.yaml")
+    assert r.returncode == 0, r.stderr
+    assert (out / "summary.md").read_text() == (res / "summary.md").read_text()
+    for rel in ("tables/results_table.csv", "tables/results_table.md", "tables/sim/summary.md"):
+        assert (out / rel).read_bytes() == (res / rel).read_bytes()
+    with Image.open(out / "figures" / "fig8a.png") as im:
+        assert im.size == (1200, 300)  # 1600 x 400 scaled to 1200 wide, aspect kept
+    with Image.open(out / "figures" / "fig9_returns.png") as im:
+        assert im.size == (300, 200)
+    assert not (out / "figures" / "fig2_robot.json").exists()  # figures: PNGs only
+    rec = json.loads((out / "record.json").read_text())
+    commit, _ = git_state()
+    assert rec["git_commit"] == commit and rec["git_commit_source"].startswith("provenance")
+    assert rec["config_md5"]["robot/feasibility.prov.json"] == config_md5({"robot": "ipanema2_caspr"})
+    assert rec["wall_time_per_stage"]["collect"]["jobs"] == 2
+    assert rec["wall_time_per_stage"]["collect"]["wall_s"] == pytest.approx(20.0)
+    assert rec["wall_time_per_stage"]["collect"]["cpu_time_s"] == pytest.approx(10.0)
+    assert rec["wall_time_per_stage"]["train"]["wall_s"] == pytest.approx(100.0)
+    assert "robot" in rec["stages_complete"] and "robot" not in rec["stages_missing"]
+    assert {"collect", "train", "evaluate", "lab"} <= set(rec["stages_missing"])
+    assert "sim/datasets/linear.h5" in rec["missing_outputs"]["collect"]
+    m = rec["machine"]
+    assert m["logical_cores"] >= 1 and m["torch"] and m["python"]
+    assert set(rec["files"]) == {
+        "summary.md",
+        "tables/results_table.csv",
+        "tables/results_table.md",
+        "tables/sim/summary.md",
+        "figures/fig8a.png",
+        "figures/fig9_returns.png",
+    }
+    # a rerun after a figure disappeared removes the earlier record's copy of it
+    (res / "figures" / "fig9_returns.png").unlink()
+    assert _cdprl("record", "--from", str(res), "--to", str(out)).returncode == 0
+    assert not (out / "figures" / "fig9_returns.png").exists()
+
+
+def test_record_without_sidecar_commits_uses_head_and_says_so(tmp_path):
+    res, out = tmp_path / "results", tmp_path / "record"
+    res.mkdir()
+    (res / "summary.md").write_text("# Summary\n")
+    r = _cdprl("record", "--from", str(res), "--to", str(out))
+    assert r.returncode == 0, r.stderr
+    rec = json.loads((out / "record.json").read_text())
+    assert rec["git_commit"] == git_state()[0] and rec["git_commit_source"].startswith("HEAD")
+    assert rec["stages_complete"] == [] and "robot" in rec["stages_missing"]
+
+
+def test_record_refuses_without_summary(tmp_path):
+    r = _cdprl("record", "--from", str(tmp_path), "--to", str(tmp_path / "rec"))
+    assert r.returncode == 1
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "summary.md" in lines[0] and "not found" in lines[0]
+    assert not (tmp_path / "rec").exists()
+
+
+def test_committed_record_files_exist_and_commit_is_an_ancestor():
+    rec_file = RECORD / "record.json"
+    if not rec_file.is_file():
+        pytest.skip("docs/results/paper/record.json does not exist yet (no paper-scale run recorded)")
+    rec = json.loads(rec_file.read_text())
+    for rel in rec["files"]:
+        assert (RECORD / rel).is_file(), rel
+    for commit in rec["git_commits"]:
+        r = subprocess.run(
+            ["git", "-C", str(ROOT), "merge-base", "--is-ancestor", commit, "HEAD"], check=False
+        )
+        assert r.returncode == 0, f"{commit} is not an ancestor of HEAD"
