@@ -147,7 +147,9 @@ def iql_sets(preset, seed):
         threads=iql["torch_threads"],
         seed=seed,
     )
-    return " ".join(f"--set {k}={_set_value(v)}" for k, v in sorted(sets.items()))
+    return " ".join(
+        "--set " + shlex.quote(f"{k}={_set_value(v)}") for k, v in sorted(sets.items())
+    )
 
 
 def experiment_train_code():
@@ -180,7 +182,9 @@ def experiment_train_args(seed):
         sets.update(settings_from_iql(algo, iql["experiment"]))
     except CdprlError as exc:
         sys.exit(f"cdprl: config error: {exc}")
-    args = " ".join(f"--set {k}={_set_value(v)}" for k, v in sorted(sets.items()))
+    args = " ".join(
+        "--set " + shlex.quote(f"{k}={_set_value(v)}") for k, v in sorted(sets.items())
+    )
     return f"train-d3rlpy --algo {algo} --seed {seed} {args}"
 
 
