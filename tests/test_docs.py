@@ -18,6 +18,7 @@ LINK = re.compile(r"\]\(([^)\s]+)\)")
 TICKS = re.compile(r"`([^`\n]+)`")
 _ROOTS = "|".join(re.escape(t) for t in TRACKED)
 PATH = re.compile(rf"(?<![\w./<-])((?:{_ROOTS})[\w.*{{}},/-]*)")
+OUTPUT_FLAGS = ("--to ", "--out ")
 MODULE = re.compile(r"^cdprl(?:\.\w+)+$")
 
 
@@ -36,7 +37,8 @@ def _exists(path: str) -> bool:
 
 
 def _named_paths(text: str) -> set[str]:
-    names = {m.group(1) for m in PATH.finditer(text)}
+    # an output argument names what a command will write, not what exists
+    names = {m.group(1) for m in PATH.finditer(text) if not text[: m.start()].endswith(OUTPUT_FLAGS)}
     names |= {m.group(1) for m in TICKS.finditer(text) if m.group(1) in FILES}
     return {n for n in names if "<" not in n and not n.endswith("/NAME.yaml")}
 
@@ -100,6 +102,7 @@ def test_path_finder_sees_paths_in_prose_and_commands():
         "see `config/quick.yaml` and tests/test_sim.py; `snakemake --configfile config/ci.yaml` results/x.csv"
     )
     assert _named_paths(text) == {"config/quick.yaml", "tests/test_sim.py", "config/ci.yaml"}
+    assert _named_paths("`cdprl record --from results --to docs/results/new`") == set()
     assert _exists("tests/test_sim.py") and not _exists("tests/no_such_file.py")
     assert _exists("config/{quick,ci}.yaml") and not _exists("config/{quick,nope}.yaml")
     assert _module_ok("cdprl.robot.load_robot") and not _module_ok("cdprl.robot.no_such_name")
