@@ -182,3 +182,11 @@ rows:
       close to linear (the constant calibrated m* gets 0.85 mm), so an affine gain loses nothing on the
       test line and cannot bend on the held-out lines: test line 0.3-0.6, held-out lab mean 0.4-0.7
     end_ratio: [0.3, 0.6]
+  - id: H8-beta50
+    overlay: config/ablations/h8_affine_beta50.yaml
+    change: as H8 with beta 50
+    prediction: >-
+      written after H8 (0.54, +- 0.03 over seeds) and H7-beta50 (0.39): beta 50 moved the 2 x 256 gain
+      from 0.45 to 0.39 of open loop; the affine gain moves the same way, with its narrow spread:
+      0.3-0.5 on the test line, the held-out lab lines as H8's
+    end_ratio: [0.3, 0.5]
