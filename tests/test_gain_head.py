@@ -98,22 +98,26 @@ def _gain_dataset(tmp_path, steps: int = 60, episodes: int = 6):
     return tmp_path / "gain.h5", d, bound
 
 
-@pytest.mark.parametrize("actor_hidden", [None, ()])  # 2 x 32 ReLU (the critics' widths), or affine
-def test_cloned_gain_is_recovered_zero_at_rest_and_linear_beyond_the_data(tmp_path, actor_hidden):
+@pytest.mark.parametrize(  # 2 x 32 ReLU (the critics' widths), affine, or constant (no input)
+    ("actor_hidden", "n_in"), [(None, 3), ((), 3), ((), 0)]
+)
+def test_cloned_gain_is_recovered_zero_at_rest_and_linear_beyond_the_data(tmp_path, actor_hidden, n_in):
     from cdprl.policy import load_policy
     from cdprl.training import train
 
     path, d, bound = _gain_dataset(tmp_path)
-    drop = tuple(i for i in range(33) if i not in (16, 17, 18))
+    drop = tuple(i for i in range(33) if i not in (16, 17, 18)[:n_in])
+    keep_ref = tuple(i for i in range(33) if i not in (16, 17, 18))
     cfg = _gain_cfg(
         hidden=(32, 32), epochs=6, steps_per_epoch=250, batch_size=64, eval_batch_size=64,
-        policy_lr=3e-3, value_lr=3e-4, beta=0.01, actor_exclude_obs=drop, critic_exclude_obs=drop,
+        policy_lr=3e-3, value_lr=3e-4, beta=0.01, actor_exclude_obs=drop, critic_exclude_obs=keep_ref,
         actor_hidden=actor_hidden,
     )  # fmt: skip
     train(path, tmp_path / "run", cfg, progress=False)
     pol = load_policy(tmp_path / "run")
     assert pol.meta["architecture"]["gain"] == {"feature": "xyz_delta", "columns": [30, 31, 32], "max": 0.05}
     assert len(pol.module.layers) == (1 if actor_hidden == () else 3)
+    assert pol.meta["architecture"]["input_columns"] == [16, 17, 18][:n_in]
     robot = load_robot(ROBOT)
     from cdprl.kinematics import inverse_kinematics
 
@@ -129,15 +133,23 @@ def test_cloned_gain_is_recovered_zero_at_rest_and_linear_beyond_the_data(tmp_pa
     assert np.all(act[1] == 0.0)  # zero at rest, exactly
 
 
-def test_exports_apply_the_gain_and_the_clip(tmp_path):
+@pytest.mark.parametrize("constant", [False, True])  # the gain from the whole state, or from none of it
+def test_exports_apply_the_gain_and_the_clip(tmp_path, constant):
     import onnxruntime as ort
 
     from cdprl.policy import export_onnx, export_torchscript, load_policy
     from cdprl.training import train
 
     path, _, _ = _gain_dataset(tmp_path, steps=20, episodes=3)
+    drop = tuple(range(33)) if constant else ()
     cfg = _gain_cfg(
-        hidden=(16,), epochs=1, steps_per_epoch=5, batch_size=16, eval_batch_size=16, actor_gain_max=1.0
+        hidden=(16,),
+        epochs=1,
+        steps_per_epoch=5,
+        batch_size=16,
+        eval_batch_size=16,
+        actor_gain_max=1.0,
+        actor_exclude_obs=drop,
     )
     train(path, tmp_path / "run", cfg, progress=False)
     pol = load_policy(tmp_path / "run")

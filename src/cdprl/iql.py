@@ -199,14 +199,16 @@ def resolve_reward_transform(config: IQLConfig, data_stage: tuple[float, float])
 # ------------------------------------------------------------------------------------- pure helpers
 
 
-def input_columns(obs_dim: int, exclude: tuple[int, ...], key: str = "actor_exclude_obs") -> list[int]:
+def input_columns(
+    obs_dim: int, exclude: tuple[int, ...], key: str = "actor_exclude_obs", allow_empty: bool = False
+) -> list[int]:
     """Observation columns a network reads: ``range(obs_dim)`` but ``exclude`` (CdprlError naming the
-    IQLConfig field ``key`` if an index is outside or nothing is left)."""
+    IQLConfig field ``key`` if an index is outside, or nothing is left unless ``allow_empty``)."""
     bad = sorted(int(i) for i in exclude if not 0 <= int(i) < obs_dim)
     if bad:
         raise CdprlError(f"IQLConfig.{key}: index {bad[0]} outside the observation (size {obs_dim})")
     cols = [i for i in range(obs_dim) if i not in {int(j) for j in exclude}]
-    if not cols:
+    if not cols and not allow_empty:
         raise CdprlError(f"IQLConfig.{key}: excludes every observation feature")
     return cols
 
@@ -253,7 +255,8 @@ def soft_update(target: list[Tensor], source: list[Tensor], tau: float) -> None:
 
 
 def _init_uniform_(t: Tensor, fan_in: int, gen: torch.Generator) -> None:
-    bound = 1.0 / math.sqrt(fan_in)  # PyTorch's default Linear init range, drawn from our own generator
+    # PyTorch's default Linear init range, drawn from our own generator (0 for a layer without inputs)
+    bound = 1.0 / math.sqrt(fan_in) if fan_in > 0 else 0.0
     with torch.no_grad():
         t.uniform_(-bound, bound, generator=gen)
 
@@ -473,7 +476,8 @@ class IQL:
         self.config, self.obs_dim, self.act_dim = config, obs_dim, act_dim
         gen = torch.Generator().manual_seed(config.seed)
         h = tuple(config.hidden)
-        self.actor_columns = input_columns(obs_dim, config.actor_exclude_obs)
+        # a gain head may read nothing: a constant per-axis gain (eq. 15's m, chosen by IQL)
+        self.actor_columns = input_columns(obs_dim, config.actor_exclude_obs, allow_empty=gain is not None)
         self._actor_idx = torch.tensor(self.actor_columns, dtype=torch.long)
         self.critic_columns = input_columns(obs_dim, config.critic_exclude_obs, "critic_exclude_obs")
         self._critic_idx = torch.tensor(self.critic_columns, dtype=torch.long)

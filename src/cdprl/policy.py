@@ -136,6 +136,8 @@ def input_columns(arch: dict[str, Any]) -> list[int]:
     if cols is None:
         return list(range(n))
     cols = [int(c) for c in cols]
+    if not cols and arch.get("gain") is not None:
+        return cols  # a gain head without inputs: a constant gain
     if not cols or sorted(set(cols)) != cols or cols[0] < 0 or cols[-1] >= n:
         what = f"obs_dim {n}" if not feats else f"the extended observation's {n} (obs_features {list(feats)})"
         raise CdprlError(f"policy: input_columns {cols} must be increasing indices below {what}")
