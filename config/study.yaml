@@ -190,3 +190,14 @@ rows:
       from 0.45 to 0.39 of open loop; the affine gain moves the same way, with its narrow spread:
       0.3-0.5 on the test line, the held-out lab lines as H8's
     end_ratio: [0.3, 0.5]
+  - id: H9
+    overlay: config/designs/gain_constant.yaml
+    change: >-
+      the gain head without state input (a constant per-axis gain, 3 parameters), beta 50, critics blind
+      to m (as H7/H8)
+    prediction: >-
+      written after H8's held-out run (test line 0.54, held-out lab 0.68, one line 1.16) and before H8-beta50's
+      result: a constant gain cannot extrapolate with position, so every held-out line gets the same
+      fraction of the calibrated compensation as the test line; beta 50 as in H7-beta50 (0.39): test line
+      0.3-0.5, held-out lab mean at most 0.6
+    end_ratio: [0.3, 0.5]
