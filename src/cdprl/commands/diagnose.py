@@ -88,7 +88,8 @@ def _advantages(args: argparse.Namespace) -> int:
     critics = load_critics(args.policy)
     pol = load_policy(args.policy)
     cols = input_columns(pol.meta["architecture"])
-    rep = advantage_report(ds, critics, args.k, args.max_samples, (cols, pol.inputs))
+    inputs = (cols, pol.inputs) if cols else None  # a constant-gain policy reads no state
+    rep = advantage_report(ds, critics, args.k, args.max_samples, inputs)
     if args.testline_series is not None:
         if rep["episodes"]["m"] is None:
             raise CdprlError(f"{args.dataset}: no 'infos/act_cum', so no calibrated m* for --testline-series")
