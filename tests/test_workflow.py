@@ -239,22 +239,23 @@ def test_one_figure_command_line(robot_run, tmp_path):
 
 @pytest.mark.slow
 def test_design_and_exploration_options_run_at_ci_scale(tmp_path):
-    """The learned-compensation study's options end to end on the CI profile: the design overlay
-    (per-network inputs with the enc_delta feature) over recordings whose eq. (15) m walks within the
-    episode, one seed, to the lab table; the saved policy and critics record what they read."""
+    """The learned-compensation study's options end to end on the CI profile: design gain_constant (the
+    gain head on the xyz_delta feature with no state input, actor_hidden [], critics on their own columns)
+    over recordings whose eq. (15) m walks within the episode, one seed, to the lab table; the saved
+    policy and critics record what they read."""
     extra = tmp_path / "walk.yaml"
     extra.write_text("seeds: [0]\ncollect:\n  experiment:\n    m_walk_frac: 0.1\n")
     out = tmp_path / "design"
     cmd = [str(BIN / "snakemake"), "--cores", "2", "--configfile", "config/ci.yaml"]
-    cmd += ["config/designs/reference_velocity.yaml", str(extra), "--config", f"outdir={out}"]
+    cmd += ["config/designs/gain_constant.yaml", str(extra), "--config", f"outdir={out}"]
     res = _run([*cmd, "--", str(out / "tables" / "lab_table.csv")], timeout=900)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
-    want = [16, 17, 18, *range(30, 38)]
     pol = out / "lab" / "policies" / "experiment" / "seed0"
     arch = json.loads((pol / "policy.json").read_text())["architecture"]
-    assert arch["obs_features"] == ["enc_delta"] and arch["input_columns"] == want
+    assert arch["obs_features"] == ["xyz_delta"] and arch["input_columns"] == [] and arch["hidden"] == []
+    assert arch["gain"] == {"feature": "xyz_delta", "columns": [30, 31, 32], "max": 0.05}
     critics = json.loads((pol / "critics.json").read_text())["architecture"]
-    assert critics["obs_features"] == ["enc_delta"] and critics["input_columns"] == want
+    assert critics["obs_features"] == ["xyz_delta"] and critics["input_columns"] == [16, 17, 18, 30, 31, 32]
     rows = (out / "tables" / "lab_table.csv").read_text()
     assert "drl,end_mm" in rows and "calibrated,end_mm" in rows
     from cdprl.dataset import read_dataset
