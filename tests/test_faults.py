@@ -526,6 +526,147 @@ def test_a_full_disk_during_training_is_one_line(tmp_path, monkeypatch):
 
 
 @pytest.fixture
+def disk_full(tmp_path, monkeypatch):
+    """A device under ``tmp_path`` with ``state["free"]`` bytes left (unlimited until a test sets it).
+    Every Python-level write (``open`` and ``io.open``: pathlib, csv, shutil, PIL and matplotlib too) past
+    it writes what still fits and raises ENOSPC, as a full disk does; C writers (HDF5) are not covered."""
+    import builtins
+    import errno
+    import io
+    import math
+    import os
+
+    real_open, root, state = io.open, str(tmp_path), {"free": math.inf}
+
+    class Filling:
+        def __init__(self, f) -> None:
+            self._f = f
+
+        def write(self, data):
+            if len(data) <= state["free"]:
+                state["free"] -= len(data)
+                return self._f.write(data)
+            self._f.write(data[: state["free"]])
+            self._f.flush()
+            state["free"] = 0
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+        def fileno(self):  # no write around write(): shutil's sendfile and PIL's encoders fall back to it
+            raise io.UnsupportedOperation("fileno")
+
+        def __getattr__(self, name):
+            return getattr(self._f, name)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc) -> None:
+            self._f.close()
+
+    def filling_open(file, mode="r", *args, **kwargs):
+        f = real_open(file, mode, *args, **kwargs)
+        named = isinstance(file, str | os.PathLike) and os.path.abspath(os.fspath(file)).startswith(root)
+        return Filling(f) if named and any(c in mode for c in "wax+") else f
+
+    monkeypatch.setattr(builtins, "open", filling_open)
+    monkeypatch.setattr(io, "open", filling_open)
+    return state
+
+
+def _files(folder) -> list[str]:
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file())
+
+
+def test_a_full_disk_while_recording_the_lab_is_one_line(lab_cfg, tmp_path, disk_full, capsys):
+    import json
+
+    from cdprl.cli import main as cli
+
+    root = tmp_path / "rec"
+    disk_full["free"] = 4096  # less than the first episode's Scope export, the first file written
+    assert cli(["lab", "record", "--config", json.dumps(lab_cfg), "--out", str(root), "--no-progress"]) == 1
+    scope = root / "exp_path_1_r000" / "plc_scope.csv"
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"cdprl lab: error: {scope}: no space left on device (nothing written under this name)"
+    ]
+    assert disk_full["free"] == 0 and _files(root) == []  # 4096 bytes went into the temporary file only
+
+
+def test_a_full_disk_while_saving_a_figure_leaves_no_half_file(tmp_path, disk_full):
+    from cdprl.plotting import new_figure, savefig
+
+    fig = new_figure()
+    fig.add_subplot().plot([0.0, 1.0], [0.0, 1.0])
+    base = tmp_path / "fig"
+    with pytest.raises(CdprlError) as err:  # the PNG itself does not fit
+        disk_full["free"] = 1000
+        savefig(fig, base)
+    assert str(err.value) == f"{base}.png: no space left on device (nothing written under this name)"
+    assert _files(tmp_path) == []
+    disk_full["free"] = float("inf")
+    png = savefig(fig, base, formats=("png",))[0].read_bytes()
+    (tmp_path / "fig.png").unlink()
+    disk_full["free"] = len(png) + 1000  # the PNG fits, the PDF after it does not
+    with pytest.raises(CdprlError, match=r"fig\.pdf: no space left on device \(nothing written"):
+        savefig(fig, base)
+    assert _files(tmp_path) == ["fig.png"] and (tmp_path / "fig.png").read_bytes() == png
+
+
+@pytest.mark.parametrize("fails", ["tables/results_table.csv", "figures/fig8a.png"])
+def test_a_full_disk_while_writing_a_record_is_one_line(tmp_path, disk_full, capsys, fails):
+    from PIL import Image
+
+    from cdprl.cli import main as cli
+
+    res, out = tmp_path / "results", tmp_path / "record"
+    (res / "tables").mkdir(parents=True)
+    (res / "figures").mkdir()
+    summary, table = "# Summary\n", "controller,rmse_mm\n" + "open_loop,1.5\n" * 200  # 10 and 2819 bytes
+    (res / "summary.md").write_text(summary)
+    (res / "tables" / "results_table.csv").write_text(table)
+    noise = np.random.default_rng(0).integers(0, 256, (300, 400, 3), dtype=np.uint8)
+    Image.fromarray(noise).save(res / "figures" / "fig8a.png")  # ~360 kB: noise does not compress
+    # written in this order: summary.md, the table, the figure; 1000 bytes are left for the one that fails
+    disk_full["free"] = len(summary) + (len(table) if "figures" in fails else 0) + 1000
+    assert cli(["record", "--from", str(res), "--to", str(out)]) == 1
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"cdprl record: error: {out / fails}: no space left on device (nothing written under this name)"
+    ]
+    done = ["summary.md"] + (["tables/results_table.csv"] if "figures" in fails else [])
+    assert _files(out) == done and (out / "summary.md").read_text() == "# Summary\n"
+
+
+def test_a_full_disk_while_writing_the_config_reference_is_one_line(tmp_path, disk_full, capsys):
+    from cdprl.cli import main as cli
+
+    out = tmp_path / "README.md"
+    disk_full["free"] = 100
+    assert cli(["config-reference", "--out", str(out)]) == 1
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"cdprl config-reference: error: {out}: no space left on device (nothing written under this name)"
+    ]
+    assert _files(tmp_path) == []
+
+
+def test_a_full_disk_while_taking_the_plc_lock_is_one_line(tmp_path, monkeypatch):
+    import errno
+    import os
+
+    from cdprl.hardware.safety import PlcLock
+
+    def full(fd, data):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    lock = PlcLock("192.168.0.10.1.1:851", tmp_path)
+    with monkeypatch.context() as m, pytest.raises(CdprlError) as err:
+        m.setattr(os, "write", full)  # the holder's PID, written into the lock file
+        lock.acquire()
+    assert str(err.value) == f"{lock.path}: no space left on device (the host lock was not taken)"
+    with PlcLock(lock.target, tmp_path):  # the failed attempt released the lock
+        assert lock.path.read_text() == f"{os.getpid()}\n"
+
+
+@pytest.fixture
 def readonly(tmp_path):
     """A folder no file can be created in: mode 0555, or, for root (which ignores the mode), /sys."""
     from pathlib import Path

@@ -22,9 +22,9 @@ from cdprl.errors import CdprlError
 # errno values of a full device or an exhausted quota, and their texts (h5py and safetensors report the
 # failed write in a message whose errno attribute may be unset)
 _NO_SPACE = {errno.ENOSPC: "No space left on device", errno.EDQUOT: "Disk quota exceeded"}
-# the part of a temporary file's name between ".NAME." and ".tmp": "PID.RANDOM" (mkstemp's RANDOM has no dot)
-# or, from before the PID was recorded, RANDOM alone
-_TMP_TAIL = re.compile(r"(?:(\d+)\.)?[A-Za-z0-9_]+")
+# the part of a temporary file's name after ".NAME.": "PID.RANDOM" (mkstemp's RANDOM has no dot) or, from
+# before the PID was recorded, RANDOM alone; then ".tmp" and the suffix a writer may insist on (".tmp.c3d")
+_TMP_TAIL = re.compile(r"(?:(\d+)\.)?[A-Za-z0-9_]+\.tmp(?:\.[A-Za-z0-9]+)?")
 
 
 class Terminated(SystemExit):
@@ -86,11 +86,20 @@ def _umask() -> int:
 
 
 def no_space(exc: BaseException) -> str | None:
-    """ "no space left on device" or "disk quota exceeded" if ``exc`` reports that (ENOSPC, EDQUOT), else
-    None."""
-    if isinstance(exc, OSError) and exc.errno in _NO_SPACE:
-        return _NO_SPACE[exc.errno].lower()
-    return next((text.lower() for text in _NO_SPACE.values() if text in str(exc)), None)
+    """ "no space left on device" or "disk quota exceeded" if ``exc``, or an exception it was raised while
+    handling (a writer's cleanup can fail in turn: matplotlib's PDF stream gives a zlib.error), reports
+    that (ENOSPC, EDQUOT), else None."""
+    seen: set[int] = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        if isinstance(e, OSError) and e.errno in _NO_SPACE:
+            return _NO_SPACE[e.errno].lower()
+        text = next((t.lower() for t in _NO_SPACE.values() if t in str(e)), None)
+        if text:
+            return text
+        e = e.__cause__ or e.__context__
+    return None
 
 
 def _alive(pid: int) -> bool:
@@ -110,9 +119,9 @@ def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
     path = Path(path)
     prefix = f".{path.name}."
     removed = []
-    for name in glob.glob(glob.escape(str(path.parent / prefix)) + "*.tmp"):
+    for name in glob.glob(glob.escape(str(path.parent / prefix)) + "*.tmp*"):
         tmp = Path(name)
-        m = _TMP_TAIL.fullmatch(tmp.name[len(prefix) : -len(".tmp")])
+        m = _TMP_TAIL.fullmatch(tmp.name[len(prefix) :])
         if m is None or (m.group(1) is not None and _alive(int(m.group(1)))):
             continue
         with contextlib.suppress(FileNotFoundError):
@@ -122,21 +131,26 @@ def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds.
 
     Nothing half-written is ever left under the final name, and the temporary file is removed on any
     failure (the CLI turns SIGTERM into an exception so this runs, :func:`sigterm_raises`; a SIGKILLed
     writer's file is removed by the next write of ``path``, :func:`remove_stale_temporaries`). A full
     device or quota is a one-line CdprlError naming ``path``. The file gets the mode a plain ``open``
-    would give it (0666 minus the umask), not mkstemp's private 0600.
+    would give it (0666 minus the umask), not mkstemp's private 0600. ``suffix`` (e.g. ".c3d") ends the
+    temporary name, for a writer that insists on an extension.
     """
+    if suffix and not re.fullmatch(r"\.[A-Za-z0-9]+", suffix):
+        raise ValueError(f"atomic_path suffix {suffix!r}: expected a dot and letters or digits")
     path = Path(path)
     tmp_path = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         remove_stale_temporaries(path)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent)
+        fd, tmp = tempfile.mkstemp(
+            prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp" + suffix, dir=path.parent
+        )
         tmp_path = Path(tmp)
         os.fchmod(fd, 0o666 & ~_umask())
         os.close(fd)

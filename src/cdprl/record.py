@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from cdprl.errors import CdprlError
-from cdprl.io import write_json_atomic, write_text_atomic
+from cdprl.io import atomic_path, write_json_atomic, write_text_atomic
 
 MAX_WIDTH_PX = 1200
 FORMAT = "cdprl-record-1"
@@ -189,10 +189,8 @@ def _png_small(src: Path, dst: Path, max_width: int) -> tuple[int, int]:
         w, h = im.size
         if w > max_width:
             im = im.resize((max_width, max(1, round(h * max_width / w))), Image.Resampling.LANCZOS)
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        tmp = dst.with_name(dst.name + ".tmp")
-        im.save(tmp, format="PNG", optimize=True)
-        os.replace(tmp, dst)
+        with atomic_path(dst) as tmp:
+            im.save(tmp, format="PNG", optimize=True)
         return im.size
 
 
@@ -222,8 +220,8 @@ def write_record(
     for p in sorted(tables.rglob("*")) if tables.is_dir() else []:
         if p.is_file() and p.suffix in (".md", ".csv"):
             rel = Path("tables") / p.relative_to(tables)
-            (to / rel).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(p, to / rel)
+            with atomic_path(to / rel) as tmp:
+                shutil.copyfile(p, tmp)
             written.append(rel.as_posix())
     figures = results / "figures"
     sizes = {}

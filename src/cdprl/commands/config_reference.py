@@ -9,6 +9,7 @@ from pathlib import Path
 
 from cdprl.config_reference import config_reference
 from cdprl.errors import CdprlError
+from cdprl.io import write_text_atomic
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -30,8 +31,6 @@ def main(args: argparse.Namespace) -> int:
     if args.out is None:
         sys.stdout.write(text)
         return 0
-    tmp = Path(args.out).with_name(f".{Path(args.out).name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(args.out)
+    write_text_atomic(args.out, text)
     print(f"wrote {args.out}")
     return 0

@@ -41,6 +41,8 @@ from typing import Any
 
 import numpy as np
 
+from cdprl.io import atomic_path, write_text_atomic
+
 __all__ = [
     "ATOL",
     "BASELINE",
@@ -232,8 +234,8 @@ def bless(
         if recorded != versions():
             raise SystemExit(f"bless --only: versions {versions()} != recorded {recorded}: bless all instead")
         for rel in files:
-            (base / rel).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(run / rel, base / rel)
+            with atomic_path(base / rel) as tmp:
+                shutil.copyfile(run / rel, tmp)
         return files
     if not files:
         raise SystemExit(f"bless: no figure data in {run}")
@@ -243,9 +245,9 @@ def bless(
                 if p.is_file():
                     p.unlink()
     for rel in files:
-        (base / rel).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(run / rel, base / rel)
-    (base / VERSIONS).write_text(json.dumps(versions(), indent=1, sort_keys=True) + "\n")
+        with atomic_path(base / rel) as tmp:
+            shutil.copyfile(run / rel, tmp)
+    write_text_atomic(base / VERSIONS, json.dumps(versions(), indent=1, sort_keys=True) + "\n")
     return files
 
 

@@ -17,6 +17,7 @@ import numpy as np
 
 from cdprl.errors import CdprlError
 from cdprl.hardware.interfaces import MocapLog
+from cdprl.io import atomic_path
 
 _UNIT_TO_SI = {"mm": 1e-3, "m": 1.0, "cm": 1e-2}
 
@@ -128,8 +129,5 @@ def write_c3d(
     res = np.where(bad.T[None], -1.0, 0.0)
     c["data"]["meta_points"] = {"residuals": res, "camera_masks": np.zeros((7, *bad.T.shape), dtype=bool)}
     c["header"]["points"]["first_frame"] = int(first_frame)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.c3d")  # ezc3d insists on the .c3d suffix
-    c.write(str(tmp))
-    os.replace(tmp, path)
+    with atomic_path(path, suffix=".c3d") as tmp:  # ezc3d insists on the .c3d suffix
+        c.write(str(tmp))

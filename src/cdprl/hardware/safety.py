@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from cdprl.errors import CdprlError
+from cdprl.io import no_space
 
 
 class SafetyError(CdprlError):
@@ -244,8 +245,15 @@ class PlcLock:
             raise SafetyError(
                 f"PLC {self.target}: another live loop is driving it (host lock {self.path}); refused"
             ) from None
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode())
+        try:
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()}\n".encode())
+        except OSError as exc:
+            os.close(fd)
+            full = no_space(exc)
+            if full:
+                raise CdprlError(f"{self.path}: {full} (the host lock was not taken)") from None
+            raise
         self._fd = fd
         return self
 
