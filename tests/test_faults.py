@@ -710,15 +710,46 @@ def test_a_read_only_output_folder_is_refused_before_the_compute(tmp_path, reado
             "--out",
             str(readonly / "t"),
         ],
+        "train-d3rlpy": [
+            "train-d3rlpy",
+            "--dataset",
+            str(data),
+            "--algo",
+            "iql",
+            "--out",
+            str(readonly / "d"),
+        ],
+        # the commands that write tables, figures, indexes and records (their inputs need not exist: the
+        # output folder is refused first)
+        "figures": [
+            "figures",
+            "fig9_returns",
+            "--data",
+            str(tmp_path / "none.csv"),
+            "--out",
+            str(readonly / "f"),
+        ],
+        "figures tables": [
+            *("figures", "tables", "--eval", "e.csv", "--sidecars", "p.json"),
+            *("--outdir", str(readonly / "tables"), "--summary", str(tmp_path / "summary.md")),
+        ],
+        "study": ["study", "--registry", str(tmp_path / "none.yaml"), "--outdir", str(readonly / "t")],
+        "runs": ["runs", "index", "--outdir", str(tmp_path), "--out", str(readonly / "runs.csv")],
+        "record": ["record", "--from", str(tmp_path), "--to", str(readonly / "rec")],
+        "config-reference": ["config-reference", "--out", str(readonly / "README.md")],
+        "generalise": [
+            *("generalise", "table", "--inputs", "g.csv"),
+            *("--csv", str(readonly / "g.csv"), "--md", str(readonly / "g.md")),
+        ],
     }
     for name, argv in runs.items():
         t0 = time.monotonic()
         assert cli(argv) == 1, name
         (line,) = capsys.readouterr().err.strip().splitlines()
-        assert line.startswith(f"cdprl {name}: error: {readonly}/"), line
+        assert line.startswith(f"cdprl {argv[0]}: error: {readonly}/"), line
         assert f"folder {readonly} is not writable" in line and "nothing was computed" in line, line
         assert time.monotonic() - t0 < 10.0, name  # refused up front, not after the rollouts or epochs
-    assert not (tmp_path / "m.csv").exists()
+    assert not (tmp_path / "m.csv").exists() and not (tmp_path / "summary.md").exists()
 
 
 # ---- 5c. other holes: what the data and the settings must agree on ---------------------------------------

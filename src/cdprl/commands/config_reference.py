@@ -7,6 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from cdprl.commands.common import check_outputs
 from cdprl.config_reference import config_reference
 from cdprl.errors import CdprlError
 from cdprl.io import write_text_atomic
@@ -31,6 +32,7 @@ def main(args: argparse.Namespace) -> int:
     if args.out is None:
         sys.stdout.write(text)
         return 0
+    check_outputs(files=[args.out])
     write_text_atomic(args.out, text)
     print(f"wrote {args.out}")
     return 0

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from cdprl.commands.common import check_outputs
 from cdprl.errors import CdprlError
 from cdprl.figures import BUILD_OPTIONS, FIGURES, build, render
 from cdprl.provenance import write_sidecar
@@ -99,6 +100,7 @@ def _tables(args: argparse.Namespace) -> list[str]:
 
 def main(args: argparse.Namespace) -> int:
     if args.name == TABLES:
+        check_outputs(files=[args.summary, args.prov], folders=[args.outdir or "."])
         written = _tables(args)
         inputs = [*args.eval, *args.sidecars, *args.lab_metrics, *args.lab_logs]
         inputs += [args.generalisation] if args.generalisation else []
@@ -106,6 +108,7 @@ def main(args: argparse.Namespace) -> int:
     else:
         if not (args.data and args.out):
             raise CdprlError(f"{args.name}: need --data and --out")
+        check_outputs(files=[args.out, args.data if args.inputs else None, args.prov])
         if args.inputs:
             if args.name not in BUILD_OPTIONS:
                 raise CdprlError(f"{args.name}: its data file is written by another stage (no --inputs)")

@@ -85,6 +85,7 @@ def _run(args: argparse.Namespace) -> int:
 def _table(args: argparse.Namespace) -> int:
     from cdprl.generalise import read_table, write_markdown, write_table
 
+    check_outputs(files=[args.csv, args.md])
     rows = read_table(sorted(args.inputs))
     write_table(rows, args.csv)
     write_markdown(rows, args.md)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 
+from cdprl.commands.common import check_outputs
 from cdprl.record import MAX_WIDTH_PX, write_record
 
 
@@ -21,6 +22,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    check_outputs(folders=[args.to])
     rec = write_record(args.results, args.to, args.configfile, max_width=args.max_width)
     done = ", ".join(rec["stages_complete"]) or "none"
     missing = ", ".join(rec["stages_missing"]) or "none"

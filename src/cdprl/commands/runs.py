@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from cdprl.commands.common import check_outputs
 from cdprl.runs import diff_runs, format_diff, index_runs, write_index
 
 
@@ -25,6 +26,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     if args.action == "index":
+        check_outputs(files=[args.out])
         runs = index_runs(args.outdir)
         write_index(runs, args.out)
         print(f"wrote {args.out} ({len(runs)} runs)")

@@ -23,9 +23,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from cdprl.commands.common import check_outputs
     from cdprl.figures import render
     from cdprl.study import load_registry, study_rows, write_study
 
+    check_outputs(files=[args.figure], folders=[args.outdir])
     rows = study_rows(load_registry(args.registry, args.root), args.root)
     out = Path(args.outdir)
     csv_path, md_path = out / "design_ablations.csv", out / "design_ablations.md"
