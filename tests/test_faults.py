@@ -773,6 +773,17 @@ def test_the_dataset_kind_must_fit_the_preset_and_the_controller(tmp_path, capsy
     merge_datasets(parts, sim)  # the kinds are those of the merged parts
     exp = _kind_dataset(tmp_path / "exp.h5", "experiment")
     train = ["train", "--no-progress", "--set", "epochs=1", "--set", "steps_per_epoch=1"]
+    d3 = [
+        "train-d3rlpy",
+        "--no-progress",
+        "--algo",
+        "td3bc",
+        "--set",
+        "steps=2",
+        "--set",
+        "steps_per_epoch=1",
+    ]
+    d3 += ["--set", "hidden=8,8", "--set", "batch_size=8"]
     cases = [
         (
             [*train, "--dataset", str(sim), "--preset", "experiment", "--out", str(tmp_path / "a")],
@@ -792,11 +803,24 @@ def test_the_dataset_kind_must_fit_the_preset_and_the_controller(tmp_path, capsy
             f"cdprl lab: error: {sim}: controller 'calibrated' needs an experiment dataset (cdprl lab "
             "dataset), this one is of kind circular, linear",
         ),
+        (  # d3rlpy trains the experiment branch (iql.experiment.learner) unless told otherwise
+            [*d3, "--dataset", str(sim), "--out", str(tmp_path / "d")],
+            f"cdprl train-d3rlpy: error: {sim}: a dataset of kind circular, linear, not for preset "
+            "'experiment' (kinds experiment); use --preset sim",
+        ),
+        (
+            [*d3, "--dataset", str(exp), "--preset", "sim", "--out", str(tmp_path / "e")],
+            f"cdprl train-d3rlpy: error: {exp}: a dataset of kind experiment, not for preset 'sim' "
+            "(kinds circular, linear); use --preset experiment",
+        ),
     ]
     for argv, message in cases:
         assert cli(argv) == 1
         assert capsys.readouterr().err.strip().splitlines() == [message]
-    assert not any((tmp_path / d).exists() for d in "abc")
+    assert not any((tmp_path / d).exists() for d in "abcde")
+    for preset, data in (("experiment", exp), ("sim", sim)):  # each domain's own data trains
+        assert cli([*d3, "--dataset", str(data), "--preset", preset, "--out", str(tmp_path / preset)]) == 0
+        assert (tmp_path / preset / "policy.json").is_file()
 
 
 def test_action_scale_m_is_covered_by_the_content_hash(tmp_path):

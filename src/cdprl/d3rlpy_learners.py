@@ -314,19 +314,28 @@ def train_d3rlpy(
     critic_learning_rate: float | None = None,
     actor_exclude_obs: tuple[int, ...] = (),
     progress: bool = False,
+    preset: str = "experiment",
     **settings: Any,
 ) -> dict[str, Any]:
     """Train d3rlpy's ``algo`` on a cdprl dataset into ``out_dir``; returns a summary: ``last`` log row,
     ``out_dir``, and ``learner``, the trained d3rlpy algorithm (its ``predict`` on normalised observations
     is the exported policy's action).
 
-    ``batch_size`` and the learning rates: None = d3rlpy's default for the algorithm. ``settings``: the
+    ``batch_size`` and the learning rates: None = d3rlpy's default for the algorithm. ``preset``: the
+    domain the policy is for ("experiment", the workflow's ``iql.experiment.learner`` branch, or "sim";
+    "custom" takes any), refused against the dataset's recorded kind as ``cdprl train --preset`` is
+    (:func:`cdprl.training.check_preset_kind`). ``settings``: the
     other :data:`OWN_SETTINGS` (steps_per_epoch, normalize_observations, obs_norm_eps, threads,
     eval_batch_size) and any scalar field of d3rlpy's config of the algorithm (e.g. expectile, alpha,
     conservative_weight); an unknown key is a CdprlError naming it.
     """
     import torch
 
+    from cdprl.training import PRESET_KINDS
+
+    if preset not in (*PRESET_KINDS, "custom"):
+        known = ", ".join(["custom", *sorted(PRESET_KINDS)])
+        raise CdprlError(f"preset {preset!r}: unknown (choose from {known})")
     given = {"steps": steps, "hidden": hidden, "actor_exclude_obs": actor_exclude_obs, **settings}
     for k, v in (
         ("batch_size", batch_size),
@@ -340,7 +349,7 @@ def train_d3rlpy(
     torch.set_num_threads(int(own["threads"]))
     torch.use_deterministic_algorithms(True)
     try:
-        return _train(Path(dataset_path), Path(out_dir), algo, int(seed), own, d3, progress)
+        return _train(Path(dataset_path), Path(out_dir), algo, int(seed), own, d3, progress, preset)
     finally:
         torch.set_num_threads(threads)
         torch.use_deterministic_algorithms(det)
@@ -354,12 +363,13 @@ def _train(
     own: dict[str, Any],
     d3: dict[str, Any],
     progress: bool,
+    preset: str,
 ) -> dict[str, Any]:
     import torch
 
     from cdprl.dataset import read_dataset
     from cdprl.iql import input_columns
-    from cdprl.training import LOG_COLUMNS, observation_normalisation, tune_malloc
+    from cdprl.training import LOG_COLUMNS, check_preset_kind, observation_normalisation, tune_malloc
 
     d3rlpy = _d3rlpy()
     from d3rlpy.dataset import MDPDataset
@@ -367,6 +377,7 @@ def _train(
     from d3rlpy.models.encoders import VectorEncoderFactory
 
     ds = read_dataset(dataset_path)
+    check_preset_kind(ds, preset)
     cols = input_columns(ds.obs_dim, own["actor_exclude_obs"])
     if own["normalize_observations"]:
         mean, std = observation_normalisation(torch.from_numpy(ds.observations).double(), own["obs_norm_eps"])

@@ -279,7 +279,7 @@ def train(
     if ckpt.exists() and not resume:
         raise CdprlError(f"{ckpt}: exists; resume it (--resume) or choose another output directory")
     ds = read_dataset(dataset_path)
-    check_preset_kind(ds, config)
+    check_preset_kind(ds, config.preset)
     tune_malloc()
     threads, deterministic = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
     torch.set_num_threads(config.threads)
@@ -295,17 +295,18 @@ def train(
 PRESET_KINDS: dict[str, set[str]] = {"sim": {"linear", "circular"}, "experiment": {"experiment"}}
 
 
-def check_preset_kind(ds: Dataset, config: IQLConfig) -> None:
-    """Refuse a paper preset on a dataset of the other domain (its recorded ``config.kind``); a dataset
-    that records no kind (synthetic) passes."""
-    want = PRESET_KINDS.get(config.preset)
+def check_preset_kind(ds: Dataset, preset: str) -> None:
+    """Refuse a paper preset (``cdprl train --preset``, or the domain ``cdprl train-d3rlpy --preset``
+    trains for) on a dataset of the other domain (its recorded ``config.kind``); a dataset that records
+    no kind (synthetic) passes."""
+    want = PRESET_KINDS.get(preset)
     kinds = dataset_kinds(ds.attrs.get("config"))
     if want is None or not kinds or kinds <= want:
         return
     other = [name for name, k in PRESET_KINDS.items() if kinds <= k]
     hint = f"; use --preset {other[0]}" if other else ""
     raise CdprlError(
-        f"{ds.path}: a dataset of kind {', '.join(sorted(kinds))}, not for preset '{config.preset}' "
+        f"{ds.path}: a dataset of kind {', '.join(sorted(kinds))}, not for preset '{preset}' "
         f"(kinds {', '.join(sorted(want))}){hint}"
     )
 

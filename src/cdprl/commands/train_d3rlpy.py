@@ -24,6 +24,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output directory (policy.*, log.csv, d3rlpy_metrics.csv)")
     p.add_argument("--seed", type=int, default=0, help="d3rlpy.seed and the evaluation batch's seed")
     p.add_argument(
+        "--preset",
+        default="experiment",
+        choices=["custom", "experiment", "sim"],
+        help="the domain the policy is for, checked against the dataset's recorded kind (default "
+        "experiment, the iql.experiment.learner branch; custom takes any dataset)",
+    )
+    p.add_argument(
         "--set",
         dest="overrides",
         action="append",
@@ -62,7 +69,13 @@ def main(args: argparse.Namespace) -> int:
     settings = parse_settings(args.algo, args.overrides)
     check_outputs(folders=[args.out])
     summary = train_d3rlpy(
-        args.dataset, args.out, args.algo, seed=args.seed, progress=not args.no_progress, **settings
+        args.dataset,
+        args.out,
+        args.algo,
+        seed=args.seed,
+        progress=not args.no_progress,
+        preset=args.preset,
+        **settings,
     )
     print(json.dumps(summary["last"], sort_keys=False))
     return 0
