@@ -884,13 +884,13 @@ def test_sidecar_act_dim_and_hidden_are_checked(tmp_path, capsys):
     pol = _tiny_policy(tmp_path / "three")
     side = pol / "policy.json"
     meta = json.loads(side.read_text())
-    for bad in ("256,256", [], [8, 0], [8.0], [True]):
+    for bad in ("256,256", [8, 0], [8.0], [True]):  # [] is valid: a linear policy
         meta["architecture"]["hidden"] = bad
         side.write_text(json.dumps(meta))
         with pytest.raises(CdprlError) as exc:
             load_policy(pol)
         assert str(exc.value) == (
-            f"{side}: policy: architecture.hidden = {bad!r} must be a non-empty list of positive integers"
+            f"{side}: policy: architecture.hidden = {bad!r} must be a list of positive integers"
         )
 
 
