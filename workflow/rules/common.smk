@@ -19,7 +19,7 @@ def _config_files():
     """Config files in merge order (later override earlier): `configfile:` ones, then each --configfile."""
     cli = [str(f) for f in workflow.overwrite_configfiles or []]
     own = [str(f) for f in workflow.configfiles[len(cli) :]]
-    files = cli if workflow.config_settings.replace_workflow_config else own + cli
+    files = cli if workflow.config_settings.replace_workflow_config else [*own, *cli]
     here = os.getcwd()
     return [
         os.path.relpath(f) if os.path.abspath(f).startswith(here + os.sep) else f
@@ -147,9 +147,7 @@ def iql_sets(preset, seed):
         threads=iql["torch_threads"],
         seed=seed,
     )
-    return " ".join(
-        "--set " + shlex.quote(f"{k}={_set_value(v)}") for k, v in sorted(sets.items())
-    )
+    return _set_args(sets)
 
 
 def experiment_train_code():
@@ -182,10 +180,14 @@ def experiment_train_args(seed):
         sets.update(settings_from_iql(algo, iql["experiment"]))
     except CdprlError as exc:
         sys.exit(f"cdprl: config error: {exc}")
-    args = " ".join(
-        "--set " + shlex.quote(f"{k}={_set_value(v)}") for k, v in sorted(sets.items())
+    return f"train-d3rlpy --algo {algo} --seed {seed} {_set_args(sets)}"
+
+
+def _set_args(sets):
+    """``--set KEY=VALUE`` arguments of ``cdprl train`` / ``train-d3rlpy``, each shell-quoted."""
+    return " ".join(
+        f"--set {shlex.quote(f'{k}={_set_value(v)}')}" for k, v in sorted(sets.items())
     )
-    return f"train-d3rlpy --algo {algo} --seed {seed} {args}"
 
 
 def _set_value(v):
