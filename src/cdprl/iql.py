@@ -473,6 +473,7 @@ class IQL:
         if gain is not None and (len(gain.columns) != act_dim or not gain.action_scale_m > 0):
             raise CdprlError(f"IQL: {gain} must name {act_dim} columns and a positive action scale")
         self.gain = gain
+        self._gain_idx = None if gain is None else torch.tensor(gain.columns, dtype=torch.long)
         self.config, self.obs_dim, self.act_dim = config, obs_dim, act_dim
         gen = torch.Generator().manual_seed(config.seed)
         h = tuple(config.hidden)
@@ -507,7 +508,7 @@ class IQL:
         """The gain head's g_max u (B, act_dim) for normalised observations (B, obs_dim); None without one."""
         if self.gain is None:
             return None
-        idx = torch.tensor(self.gain.columns, dtype=torch.long)
+        idx = self._gain_idx
         raw = obs.index_select(1, idx) * self.obs_std[idx] + self.obs_mean[idx]
         return raw * (self.config.actor_gain_max / self.gain.action_scale_m)
 
