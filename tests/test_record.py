@@ -95,7 +95,13 @@ def test_record_from_a_results_tree(tmp_path):
         "tables/sim/summary.md",
         "figures/fig8a.png",
         "figures/fig9_returns.png",
+        # the finished outputs' small text files, tables and summary not twice
+        "outputs/robot/feasibility.json",
+        "outputs/figures/fig2_robot.json",
+        "outputs/figures/fig7_trajectories.csv",
     }
+    assert rec["partial"] is False
+    assert rec["outputs_done_per_rule"]["robot/robot"] == {"done": 4, "outputs": 4}
     # a rerun after a figure disappeared removes the earlier record's copy of it
     (res / "figures" / "fig9_returns.png").unlink()
     assert _cdprl("record", "--from", str(res), "--to", str(out)).returncode == 0
@@ -113,11 +119,33 @@ def test_record_without_sidecar_commits_uses_head_and_says_so(tmp_path):
     assert rec["stages_complete"] == [] and "robot" in rec["stages_missing"]
 
 
+def test_partial_record_of_a_run_done_by_stages(tmp_path):
+    res, out = tmp_path / "results", tmp_path / "record"
+    _tree(res)
+    (res / "summary.md").unlink()
+    big = res / "sim" / "eval"
+    big.mkdir(parents=True)
+    (big / "open_loop.csv").write_text("trajectory,rmse_mm\nval_0,1.5\n")
+    (big / "open_loop.npz").write_bytes(b"binary")  # an output, but not text: not in the record
+    r = _cdprl("record", "--from", str(res), "--to", str(out), "--partial")
+    assert r.returncode == 0, r.stderr
+    rec = json.loads((out / "record.json").read_text())
+    assert rec["partial"] is True and "robot" in rec["stages_complete"]
+    # a finished job's metrics are recorded though its stage is not complete; binary outputs are not
+    assert "outputs/sim/eval/open_loop.csv" in rec["files"] and "evaluate" in rec["stages_missing"]
+    assert not any(f.endswith(".npz") for f in rec["files"])
+    assert (out / "outputs/sim/eval/open_loop.csv").read_bytes() == (big / "open_loop.csv").read_bytes()
+    page = (out / "summary.md").read_text()
+    assert page.startswith("# Results record (partial)") and "No claim is decided" in page
+    assert "| robot | robot | 4 / 4 |" in page
+    assert "| evaluate | eval_baseline | 2 / " in page
+
+
 def test_record_refuses_without_summary(tmp_path):
     r = _cdprl("record", "--from", str(tmp_path), "--to", str(tmp_path / "rec"))
     assert r.returncode == 1
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "summary.md" in lines[0] and "not found" in lines[0]
+    assert len(lines) == 1 and "summary.md" in lines[0] and "--partial" in lines[0]
     assert not (tmp_path / "rec").exists()
 
 

@@ -2,14 +2,19 @@
 
 ``write_record(results, to)`` writes into ``to``:
 
-* ``summary.md`` (the claims with their verdicts) copied from ``results/summary.md`` (required);
+* ``summary.md`` (the claims with their verdicts) copied from ``results/summary.md``; with
+  ``partial=True`` and no ``results/summary.md`` (the run is being done stage by stage), a generated
+  status page instead: which stages are complete, their wall times, and that no claim is decided yet;
 * ``tables/``: every ``*.md`` and ``*.csv`` under ``results/tables`` (sub-folders kept);
 * ``figures/``: every ``*.png`` under ``results/figures``, downscaled to at most ``MAX_WIDTH_PX`` wide;
 * ``record.json``: the code's git commit and the config hashes read from the results' provenance sidecars
   (``*.prov.json``, :mod:`cdprl.provenance`), the machine, the wall time per stage summed from the
   Snakemake benchmark files (``results/benchmarks/STAGE/**/*.tsv``, column ``s``) and which stages are
-  complete: a stage is complete when no output file of its rules is missing in
-  ``snakemake --summary --config outdir=RESULTS`` for the given config.
+  complete: a stage is complete when every output file of its rules has the status ``ok`` in
+  ``snakemake --summary --config outdir=RESULTS`` for the given config;
+* ``outputs/``: the finished outputs' small text files (``*.csv``, ``*.json``, ``*.md`` of at most
+  ``MAX_OUTPUT_BYTES``; not provenance sidecars), paths as under ``results/``, so a partial record holds
+  each finished job's numbers (the evaluations' metrics, the lab match report).
 
 The command is the record's only writer: ``record.json`` lists every file written, and the files an
 earlier record in ``to`` listed that this one does not write are removed.
@@ -32,6 +37,7 @@ from cdprl.errors import CdprlError
 from cdprl.io import atomic_path, write_json_atomic, write_text_atomic
 
 MAX_WIDTH_PX = 1200
+MAX_OUTPUT_BYTES = 256 * 1024
 FORMAT = "cdprl-record-1"
 
 
@@ -156,7 +162,8 @@ def stage_wall_times(results: Path) -> dict[str, dict[str, float | int]]:
 
 
 def stage_status(results: Path, root: Path, configfile: str) -> dict[str, Any]:
-    """Per stage: missing output files by rule, from ``snakemake --summary`` with ``outdir`` = ``results``."""
+    """Per stage: the output files not up to date, by stage and rule, from ``snakemake --summary`` with
+    ``outdir`` = ``results``. An output is done when its status is ``ok`` (present and not outdated)."""
     cmd = [sys.executable, "-m", "snakemake", "--summary", "--nolock", "--configfile", configfile]
     cmd += ["--config", f"outdir={results}"]
     res = subprocess.run(cmd, cwd=root, capture_output=True, text=True, check=False)
@@ -167,18 +174,56 @@ def stage_status(results: Path, root: Path, configfile: str) -> dict[str, Any]:
     if not rows or "status" not in rows[0] or "rule" not in rows[0]:
         raise CdprlError("snakemake --summary: no rule/status table in its output (format changed?)")
     missing: dict[str, list[str]] = {}
-    stages: set[str] = set()
+    done: dict[str, list[str]] = {}
+    rules: dict[str, dict[str, int]] = {}
     for r in rows:
-        st = _stage(r["rule"])
-        stages.add(st)
-        if r["status"] == "missing":
-            path = os.path.relpath(r["output_file"], results)
-            missing.setdefault(st, []).append(path)
+        st, ok = _stage(r["rule"]), r["status"] == "ok"
+        path = os.path.relpath(r["output_file"], results)
+        (done if ok else missing).setdefault(st, []).append(path)
+        count = rules.setdefault(f"{st}/{r['rule']}", {"done": 0, "outputs": 0})
+        count["done"] += ok
+        count["outputs"] += 1
     return {
-        "stages_complete": sorted(stages - set(missing)),
+        "stages_complete": sorted(set(done) - set(missing)),
         "stages_missing": sorted(missing),
         "missing_outputs": {k: sorted(v) for k, v in sorted(missing.items())},
+        "outputs_done_per_rule": dict(sorted(rules.items())),
+        "_done_outputs": {k: sorted(v) for k, v in sorted(done.items())},
     }
+
+
+def small_outputs(results: Path, status: dict[str, Any]) -> list[str]:
+    """The finished outputs worth committing beside summary.md and tables/: text (csv, json, md) of at most
+    ``MAX_OUTPUT_BYTES``, provenance sidecars excluded (their content is in record.json)."""
+    out = []
+    for rel in (r for rels in status["_done_outputs"].values() for r in rels):
+        if rel == "summary.md" or rel.startswith("tables/"):
+            continue  # copied as the record's own summary.md and tables/
+        p = results / rel
+        small = p.is_file() and p.stat().st_size <= MAX_OUTPUT_BYTES
+        if small and p.suffix in (".csv", ".json", ".md") and not p.name.endswith(".prov.json"):
+            out.append(rel)
+    return sorted(out)
+
+
+def status_page(status: dict[str, Any], walls: dict[str, dict[str, float | int]]) -> str:
+    """The summary of a partial record: no claim is decided until the tables stage has run."""
+    lines = [
+        "# Results record (partial)",
+        "",
+        "The run is being done stage by stage; `summary.md` with the claims' verdicts is written by the",
+        "tables stage, which has not run yet. No claim is decided by this record.",
+        "",
+        "| stage | rule | outputs done | stage wall time [h] |",
+        "|---|---|---|---|",
+    ]
+    for key, n in status["outputs_done_per_rule"].items():
+        st, rule = key.split("/", 1)
+        wall = float(walls.get(st, {}).get("wall_h", 0.0))
+        lines.append(f"| {st} | {rule} | {n['done']} / {n['outputs']} | {wall:.2f} |")
+    complete = ", ".join(status["stages_complete"]) or "none"
+    lines += ["", f"Stages complete: {complete}. The finished outputs' small tables are under `outputs/`."]
+    return "\n".join(lines) + "\n"
 
 
 def _png_small(src: Path, dst: Path, max_width: int) -> tuple[int, int]:
@@ -200,6 +245,7 @@ def write_record(
     configfile: str = "config/config.yaml",
     root: str | os.PathLike | None = None,
     max_width: int = MAX_WIDTH_PX,
+    partial: bool = False,
 ) -> dict[str, Any]:
     """Write the record of ``results`` into ``to`` (see the module docstring); returns record.json."""
     from cdprl.bench.collect import _ci_config
@@ -207,15 +253,26 @@ def write_record(
     results, to = Path(results).resolve(), Path(to)
     root = Path(root) if root is not None else _ci_config().parents[1]
     summary = results / "summary.md"
-    if not summary.is_file():
-        raise CdprlError(f"{summary}: not found (the tables stage has not finished; nothing to record)")
+    if not summary.is_file() and not partial:
+        raise CdprlError(
+            f"{summary}: not found (the tables stage has not finished; --partial records the finished stages)"
+        )
     if to.resolve() == results or results in to.resolve().parents:
         raise CdprlError(f"--to {to}: must not be inside the results tree {results}")
+    if not results.is_dir():
+        raise CdprlError(f"--from {results}: not a folder")
     sidecars = read_sidecars(results)
+    status = stage_status(results, root, configfile)
+    walls = stage_wall_times(results)
     written: list[str] = []
     to.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(to / "summary.md", summary.read_text())
+    page = summary.read_text() if summary.is_file() else status_page(status, walls)
+    write_text_atomic(to / "summary.md", page)
     written.append("summary.md")
+    for rel in small_outputs(results, status):
+        with atomic_path(to / "outputs" / rel) as tmp:
+            shutil.copyfile(results / rel, tmp)
+        written.append(f"outputs/{rel}")
     tables = results / "tables"
     for p in sorted(tables.rglob("*")) if tables.is_dir() else []:
         if p.is_file() and p.suffix in (".md", ".csv"):
@@ -235,8 +292,9 @@ def write_record(
         "config": configfile,
         **provenance(results, sidecars),
         "machine": machine(sidecars),
-        "wall_time_per_stage": stage_wall_times(results),
-        **stage_status(results, root, configfile),
+        "partial": not summary.is_file(),
+        "wall_time_per_stage": walls,
+        **{k: v for k, v in status.items() if not k.startswith("_")},
         "figure_sizes_px": sizes,
         "files": sorted(written),
         "writer": "cdprl record --from RESULTS --to DIR (no hand edits)",

@@ -1,4 +1,4 @@
-"""``cdprl record --from RESULTS --to DIR [--configfile CONFIG]``: write the results record of a results tree.
+"""``cdprl record --from RESULTS --to DIR [--configfile CONFIG] [--partial]``: a results record.
 
 The record (summary.md, the tables, small PNGs of the figures, record.json with the commit, config hashes,
 machine, wall time per stage and which stages are complete) is described in :mod:`cdprl.record`.
@@ -19,11 +19,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--configfile", default="config/config.yaml", help="the config the results were produced with"
     )
     p.add_argument("--max-width", type=int, default=MAX_WIDTH_PX, help="PNG width limit [px]")
+    p.add_argument(
+        "--partial",
+        action="store_true",
+        help="record a run being done stage by stage (no summary.md yet): the complete stages' outputs",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
     check_outputs(folders=[args.to])
-    rec = write_record(args.results, args.to, args.configfile, max_width=args.max_width)
+    rec = write_record(args.results, args.to, args.configfile, max_width=args.max_width, partial=args.partial)
     done = ", ".join(rec["stages_complete"]) or "none"
     missing = ", ".join(rec["stages_missing"]) or "none"
     print(
