@@ -121,6 +121,29 @@ def test_resume_is_bit_identical(data_path, tmp_path):
         )
 
 
+def test_resume_if_compatible_continues_this_run_and_restarts_another(data_path, tmp_path, capsys):
+    """The workflow's jobs: a checkpoint of this run is resumed (the uninterrupted run's bits); another run's
+    (changed beta) or an unreadable one is removed and training starts afresh (a fresh run's bits)."""
+    full = preset("sim", **{**TINY, "epochs": 4})
+    train(data_path, tmp_path / "full", full, progress=False)
+    train(data_path, tmp_path / "part", preset("sim", **{**TINY, "epochs": 2}), progress=False)
+    train(data_path, tmp_path / "part", full, progress=False, resume="if_compatible")
+    assert _log(tmp_path / "full") == _log(tmp_path / "part")
+    assert _same(_weights(tmp_path / "full"), _weights(tmp_path / "part"))
+    assert "afresh" not in capsys.readouterr().err
+    other = preset("sim", **{**TINY, "epochs": 2, "beta": 3.0})
+    train(data_path, tmp_path / "fresh", other, progress=False)
+    train(data_path, tmp_path / "part", other, progress=False, resume="if_compatible")
+    assert "changed 'beta'" in capsys.readouterr().err
+    assert _log(tmp_path / "fresh") == _log(tmp_path / "part")
+    assert _same(_weights(tmp_path / "fresh"), _weights(tmp_path / "part"))
+    assert sorted(p.name for p in (tmp_path / "part/checkpoints").iterdir()) == ["epoch_0002.safetensors"]
+    (tmp_path / "part/checkpoint.json").write_text('{"epoch": 2, "trunc')
+    train(data_path, tmp_path / "part", other, progress=False, resume="if_compatible")
+    assert "unreadable checkpoint" in capsys.readouterr().err
+    assert _same(_weights(tmp_path / "fresh"), _weights(tmp_path / "part"))
+
+
 def test_nan_stops_with_clear_message_and_keeps_last_good_checkpoint(data_path, tmp_path, monkeypatch):
     with pytest.raises(CdprlError, match=r"diverged in epoch 1.*no checkpoint") as e:
         train(data_path, tmp_path / "a", preset("sim", **TINY, value_lr=1e30), progress=False)

@@ -28,6 +28,7 @@ import io
 import json
 import math
 import os
+import shutil
 import sys
 import time
 from dataclasses import fields
@@ -278,14 +279,19 @@ def train(
     out_dir: str | os.PathLike,
     config: IQLConfig,
     progress: bool = True,
-    resume: bool = False,
+    resume: bool | str = False,
 ) -> dict[str, Any]:
     """Train IQL on a dataset file into ``out_dir``; returns a summary (last log row, paths).
 
-    ``resume``: continue from out_dir/checkpoint.json (same config except ``epochs``, same dataset).
-    A non-finite loss stops training with CdprlError; the last good checkpoint stays in place.
+    ``resume``: True continues from out_dir/checkpoint.json (same config except ``epochs``, same dataset;
+    anything else is an error); ``"if_compatible"`` continues from it when it is this run's and otherwise
+    removes it and starts afresh, saying why on stderr (the workflow's jobs: a job ended mid-training picks
+    up at its last epoch, with the bits of an uninterrupted run). A non-finite loss stops training with
+    CdprlError; the last good checkpoint stays in place.
     """
     config.validate()
+    if resume not in (False, True, "if_compatible"):
+        raise ValueError(f"resume: {resume!r} is not False, True or 'if_compatible'")
     out = Path(out_dir)
     ckpt = out / "checkpoint.json"
     if ckpt.exists() and not resume:
@@ -300,7 +306,7 @@ def train(
     torch.set_num_threads(config.threads)
     torch.use_deterministic_algorithms(True)
     try:
-        return _train(ds, out, config, progress, resume and ckpt.exists())
+        return _train(ds, out, config, progress, resume if ckpt.exists() else False)
     finally:
         torch.set_num_threads(threads)
         torch.use_deterministic_algorithms(deterministic)
@@ -345,7 +351,7 @@ def actor_gain(ds: Dataset, config: IQLConfig) -> ActorGain | None:
     return ActorGain(tuple(cols), float(ds.attrs["action_scale_m"]))
 
 
-def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bool) -> dict[str, Any]:
+def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bool | str) -> dict[str, Any]:
     data = Data(ds, config)
     iql = IQL(data.obs_dim, data.act_dim, config, data.obs_mean, data.obs_std, actor_gain(ds, config))
     gen = torch.Generator().manual_seed(config.seed * 65_537 + _SAMPLE_STREAM)
@@ -353,6 +359,8 @@ def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bo
     eval_batch = data.batch(torch.randint(data.n, (min(config.eval_batch_size, data.n),), generator=eval_gen))
     meta = {"config": config.to_dict(), "dataset": str(ds.path), "dataset_content_hash": ds.content_hash}
     start = 0
+    if resume == "if_compatible":
+        resume = _keep_compatible_checkpoint(out, meta, config.epochs)
     if resume:
         prev = read_checkpoint_meta(out / "checkpoint.json")
         _check_resumable(prev, meta, out)
@@ -428,6 +436,23 @@ def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bo
     _export(out, iql, data, ds, config)
     last = {k: int(v) if k in ("epoch", "steps") else float(v) for k, v in (rows[-1] if rows else {}).items()}
     return {"out_dir": str(out), "epochs": config.epochs, "steps": iql.step, "last": last}
+
+
+def _keep_compatible_checkpoint(out: Path, meta: dict[str, Any], epochs: int) -> bool:
+    """True if out/checkpoint.json can be resumed by this run; otherwise remove it (and the tensor
+    files and the log it belongs to) so the run starts afresh, saying why on stderr."""
+    try:
+        prev = read_checkpoint_meta(out / "checkpoint.json")
+        _check_resumable(prev, meta, out)
+        if int(prev.get("epoch", 0)) > epochs:
+            raise CdprlError(f"{out}/checkpoint.json: at epoch {prev.get('epoch')} > epochs = {epochs}")
+        return True
+    except CdprlError as exc:
+        print(f"cdprl train: {exc}; starting afresh", file=sys.stderr)
+    (out / "checkpoint.json").unlink()
+    shutil.rmtree(out / "checkpoints", ignore_errors=True)
+    (out / "log.csv").unlink(missing_ok=True)
+    return False
 
 
 def _check_resumable(prev: dict[str, Any], meta: dict[str, Any], out: Path) -> None:

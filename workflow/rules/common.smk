@@ -166,7 +166,7 @@ def experiment_train_args(seed):
     iql = config["iql"]
     learner = iql["experiment"]["learner"]
     if learner == "cdprl":
-        return f"train --preset experiment {iql_sets('experiment', seed)}"
+        return f"train --preset experiment {iql_sets('experiment', seed)} --resume-if-compatible"
     from cdprl.d3rlpy_learners import settings_from_iql
 
     algo = learner.removeprefix("d3rlpy_")

@@ -73,7 +73,6 @@ rule train_experiment:
         train=lambda wc: experiment_train_args(int(wc.seed)),
         outdir=lambda wc, output: os.path.dirname(output.policy),
     shell:
-        "rm -rf {params.outdir:q}/checkpoint.json {params.outdir:q}/checkpoints && "
         "cdprl {params.train} --dataset {input.dataset:q} --out {params.outdir:q} --no-progress > {log:q} 2>&1"
 
 

@@ -1,5 +1,6 @@
 # Stage "train": IQL on the simulation datasets, one job per (policy, seed) (paper §3.5, Table 1).
-# A rerun starts afresh: stale checkpoints of an earlier run (not declared outputs) are removed first.
+# A job ended mid-training resumes at its last epoch when rerun (cdprl train --resume-if-compatible: the
+# checkpoint must be this run's, same config but epochs and same dataset; another run's is removed first).
 
 
 rule train_sim:
@@ -24,6 +25,5 @@ rule train_sim:
         sets=lambda wc: iql_sets("sim", int(wc.seed)),
         outdir=lambda wc, output: os.path.dirname(output.policy),
     shell:
-        "rm -rf {params.outdir:q}/checkpoint.json {params.outdir:q}/checkpoints && "
         "cdprl train --dataset {input.dataset:q} --preset sim --out {params.outdir:q} {params.sets} "
-        "--no-progress > {log:q} 2>&1"
+        "--resume-if-compatible --no-progress > {log:q} 2>&1"

@@ -1,5 +1,8 @@
 """``cdprl train --dataset FILE.h5 --preset {sim,experiment} --out DIR [--set KEY=VALUE ...] [--resume]``.
 
+``--resume-if-compatible`` (instead of ``--resume``) continues only a checkpoint of this very run and
+otherwise starts afresh: what the workflow's jobs use, so a job ended mid-training resumes.
+
 ``--set`` takes any IQLConfig field; the value is parsed by the field's type (ints, floats, booleans
 ``true/false``, tuples as ``256,256``, optional values as ``none``). An unknown key is an error naming it.
 An explicit ``reward_scale`` / ``reward_shift`` under a preset whose ``reward_transform`` (the total) is
@@ -35,7 +38,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="KEY=VALUE",
         help="override an IQLConfig field (repeatable), e.g. --set epochs=10 --set beta=0.2",
     )
-    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.json")
+    how = p.add_mutually_exclusive_group()
+    how.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.json")
+    how.add_argument(
+        "--resume-if-compatible",
+        action="store_true",
+        help="continue from OUT/checkpoint.json if it is this run's (config but epochs, dataset); "
+        "otherwise remove it and start afresh (the workflow's jobs)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -100,6 +110,10 @@ def check_reward_settings(name: str, overrides: dict[str, Any]) -> None:
         )
 
 
+def _resume(args: argparse.Namespace) -> bool | str:
+    return "if_compatible" if args.resume_if_compatible else args.resume
+
+
 def main(args: argparse.Namespace) -> int:
     from cdprl.commands.common import check_outputs
     from cdprl.training import train  # torch import only when the command runs
@@ -108,6 +122,6 @@ def main(args: argparse.Namespace) -> int:
     check_reward_settings(args.preset, overrides)
     cfg = preset(args.preset, **overrides)
     check_outputs(folders=[args.out])
-    summary = train(args.dataset, args.out, cfg, progress=not args.no_progress, resume=args.resume)
+    summary = train(args.dataset, args.out, cfg, progress=not args.no_progress, resume=_resume(args))
     print(json.dumps(summary["last"], sort_keys=False))
     return 0
