@@ -122,11 +122,13 @@ def test_resume_is_bit_identical(data_path, tmp_path):
 
 
 def test_resume_if_compatible_continues_this_run_and_restarts_another(data_path, tmp_path, capsys):
-    """The workflow's jobs: a checkpoint of this run is resumed (the uninterrupted run's bits); another run's
-    (changed beta) or an unreadable one is removed and training starts afresh (a fresh run's bits)."""
+    """The workflow's jobs: a checkpoint of this run is resumed (the uninterrupted run's bits and log, though
+    Snakemake removed the ended job's log.csv); another run's (changed beta) or an unreadable one is
+    removed and training starts afresh (a fresh run's bits)."""
     full = preset("sim", **{**TINY, "epochs": 4})
     train(data_path, tmp_path / "full", full, progress=False)
     train(data_path, tmp_path / "part", preset("sim", **{**TINY, "epochs": 2}), progress=False)
+    (tmp_path / "part/log.csv").unlink()  # an output of the ended job
     train(data_path, tmp_path / "part", full, progress=False, resume="if_compatible")
     assert _log(tmp_path / "full") == _log(tmp_path / "part")
     assert _same(_weights(tmp_path / "full"), _weights(tmp_path / "part"))
@@ -138,6 +140,12 @@ def test_resume_if_compatible_continues_this_run_and_restarts_another(data_path,
     assert _log(tmp_path / "fresh") == _log(tmp_path / "part")
     assert _same(_weights(tmp_path / "fresh"), _weights(tmp_path / "part"))
     assert sorted(p.name for p in (tmp_path / "part/checkpoints").iterdir()) == ["epoch_0002.safetensors"]
+    ck = json.loads((tmp_path / "part/checkpoint.json").read_text())
+    del ck["log"]  # a checkpoint without its log rows, and no log.csv: the epochs' log cannot be rebuilt
+    (tmp_path / "part/checkpoint.json").write_text(json.dumps(ck))
+    (tmp_path / "part/log.csv").unlink()
+    with pytest.raises(CdprlError, match="log of 2 of its epochs is lost"):
+        train(data_path, tmp_path / "part", preset("sim", **{**TINY, "epochs": 3, "beta": 3.0}), resume=True)
     (tmp_path / "part/checkpoint.json").write_text('{"epoch": 2, "trunc')
     train(data_path, tmp_path / "part", other, progress=False, resume="if_compatible")
     assert "unreadable checkpoint" in capsys.readouterr().err

@@ -361,13 +361,14 @@ def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bo
     start = 0
     if resume == "if_compatible":
         resume = _keep_compatible_checkpoint(out, meta, config.epochs)
+    rows: list[dict[str, Any]] = []
     if resume:
         prev = read_checkpoint_meta(out / "checkpoint.json")
         _check_resumable(prev, meta, out)
+        rows = _resumed_log(prev, out)
         start = load_checkpoint(out, iql, gen)["epoch"]
         if start > config.epochs:
             raise CdprlError(f"{out}/checkpoint.json: already at epoch {start} > epochs = {config.epochs}")
-    rows: list[dict[str, Any]] = _read_log(out / "log.csv", start)
     last_good = start if resume else None
     bar_total = None
     t_run = time.perf_counter()
@@ -422,7 +423,7 @@ def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bo
             }
         )
         _write_log(out / "log.csv", rows)
-        save_checkpoint(out, iql, gen, epoch + 1, meta)
+        save_checkpoint(out, iql, gen, epoch + 1, {**meta, "log": rows})  # the log: see _resumed_log
         last_good = epoch + 1
         remaining = (config.epochs - epoch - 1) * dt
         bar_total = time.strftime("%H:%M:%S", time.gmtime(remaining))
@@ -438,12 +439,26 @@ def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bo
     return {"out_dir": str(out), "epochs": config.epochs, "steps": iql.step, "last": last}
 
 
+def _resumed_log(prev: dict[str, Any], out: Path) -> list[dict[str, Any]]:
+    """The log rows of the checkpoint's epochs: kept in checkpoint.json (log.csv is a workflow output, which
+    Snakemake deletes when a job is ended), else log.csv's first rows; a missing epoch is an error."""
+    n = int(prev.get("epoch", 0))
+    rows = prev["log"] if isinstance(prev.get("log"), list) else _read_log(out / "log.csv", n)
+    if len(rows) != n or any(int(r.get("epoch", -1)) != i + 1 for i, r in enumerate(rows)):
+        raise CdprlError(
+            f"{out}/checkpoint.json: at epoch {n}, but the log of {n - len(rows)} of its epochs is lost "
+            "(log.csv removed); delete the checkpoint to train afresh"
+        )
+    return rows
+
+
 def _keep_compatible_checkpoint(out: Path, meta: dict[str, Any], epochs: int) -> bool:
     """True if out/checkpoint.json can be resumed by this run; otherwise remove it (and the tensor
     files and the log it belongs to) so the run starts afresh, saying why on stderr."""
     try:
         prev = read_checkpoint_meta(out / "checkpoint.json")
         _check_resumable(prev, meta, out)
+        _resumed_log(prev, out)
         if int(prev.get("epoch", 0)) > epochs:
             raise CdprlError(f"{out}/checkpoint.json: at epoch {prev.get('epoch')} > epochs = {epochs}")
         return True
