@@ -127,10 +127,12 @@ def test_partial_record_of_a_run_done_by_stages(tmp_path):
     big.mkdir(parents=True)
     (big / "open_loop.csv").write_text("trajectory,rmse_mm\nval_0,1.5\n")
     (big / "open_loop.npz").write_bytes(b"binary")  # an output, but not text: not in the record
-    r = _cdprl("record", "--from", str(res), "--to", str(out), "--partial")
+    design = ("config/config.yaml", "config/designs/gain_constant.yaml")  # a profile and an overlay
+    r = _cdprl("record", "--from", str(res), "--to", str(out), "--partial", "--configfile", *design)
     assert r.returncode == 0, r.stderr
     rec = json.loads((out / "record.json").read_text())
     assert rec["partial"] is True and "robot" in rec["stages_complete"]
+    assert rec["config"] == " ".join(design)
     # a finished job's metrics are recorded though its stage is not complete; binary outputs are not
     assert "outputs/sim/eval/open_loop.csv" in rec["files"] and "evaluate" in rec["stages_missing"]
     assert not any(f.endswith(".npz") for f in rec["files"])

@@ -161,15 +161,15 @@ def stage_wall_times(results: Path) -> dict[str, dict[str, float | int]]:
     return {k: {**v, "wall_h": v["wall_s"] / 3600} for k, v in out.items()}
 
 
-def stage_status(results: Path, root: Path, configfile: str) -> dict[str, Any]:
+def stage_status(results: Path, root: Path, configfiles: list[str]) -> dict[str, Any]:
     """Per stage: the output files not up to date, by stage and rule, from ``snakemake --summary`` with
     ``outdir`` = ``results``. An output is done when its status is ``ok`` (present and not outdated)."""
-    cmd = [sys.executable, "-m", "snakemake", "--summary", "--nolock", "--configfile", configfile]
+    cmd = [sys.executable, "-m", "snakemake", "--summary", "--nolock", "--configfile", *configfiles]
     cmd += ["--config", f"outdir={results}"]
     res = subprocess.run(cmd, cwd=root, capture_output=True, text=True, check=False)
     if res.returncode != 0:
         tail = (res.stderr.strip().splitlines() or ["?"])[-1]
-        raise CdprlError(f"{configfile}: snakemake --summary failed: {tail}")
+        raise CdprlError(f"{' '.join(configfiles)}: snakemake --summary failed: {tail}")
     rows = list(csv.DictReader(res.stdout.splitlines(), delimiter="\t"))
     if not rows or "status" not in rows[0] or "rule" not in rows[0]:
         raise CdprlError("snakemake --summary: no rule/status table in its output (format changed?)")
@@ -242,7 +242,7 @@ def _png_small(src: Path, dst: Path, max_width: int) -> tuple[int, int]:
 def write_record(
     results: str | os.PathLike,
     to: str | os.PathLike,
-    configfile: str = "config/config.yaml",
+    configfile: str | list[str] = "config/config.yaml",
     root: str | os.PathLike | None = None,
     max_width: int = MAX_WIDTH_PX,
     partial: bool = False,
@@ -262,7 +262,8 @@ def write_record(
     if not results.is_dir():
         raise CdprlError(f"--from {results}: not a folder")
     sidecars = read_sidecars(results)
-    status = stage_status(results, root, configfile)
+    configfiles = [configfile] if isinstance(configfile, str) else list(configfile)
+    status = stage_status(results, root, configfiles)
     walls = stage_wall_times(results)
     written: list[str] = []
     to.mkdir(parents=True, exist_ok=True)
@@ -289,7 +290,7 @@ def write_record(
     rec = {
         "format": FORMAT,
         "results_dir": str(results),
-        "config": configfile,
+        "config": " ".join(configfiles),
         **provenance(results, sidecars),
         "machine": machine(sidecars),
         "partial": not summary.is_file(),

@@ -1,4 +1,4 @@
-"""``cdprl record --from RESULTS --to DIR [--configfile CONFIG] [--partial]``: a results record.
+"""``cdprl record --from RESULTS --to DIR [--configfile CONFIG...] [--partial]``: a results record.
 
 The record (summary.md, the tables, small PNGs of the figures, record.json with the commit, config hashes,
 machine, wall time per stage and which stages are complete) is described in :mod:`cdprl.record`.
@@ -16,7 +16,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--from", dest="results", required=True, help="results tree (the workflow's outdir)")
     p.add_argument("--to", required=True, help="record folder, e.g. docs/results/paper")
     p.add_argument(
-        "--configfile", default="config/config.yaml", help="the config the results were produced with"
+        "--configfile",
+        nargs="+",
+        default=["config/config.yaml"],
+        help="the config the results were produced with (a profile, then its overlays)",
     )
     p.add_argument("--max-width", type=int, default=MAX_WIDTH_PX, help="PNG width limit [px]")
     p.add_argument(
