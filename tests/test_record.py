@@ -127,6 +127,9 @@ def test_partial_record_of_a_run_done_by_stages(tmp_path):
     big.mkdir(parents=True)
     (big / "open_loop.csv").write_text("trajectory,rmse_mm\nval_0,1.5\n")
     (big / "open_loop.npz").write_bytes(b"binary")  # an output, but not text: not in the record
+    running = res / "sim" / "policies" / "linear" / "seed0"  # a training job under way: its log only
+    running.mkdir(parents=True)
+    (running / "log.csv").write_text("epoch,steps\n1,1000\n")
     design = ("config/config.yaml", "config/designs/gain_constant.yaml")  # a profile and an overlay
     r = _cdprl("record", "--from", str(res), "--to", str(out), "--partial", "--configfile", *design)
     assert r.returncode == 0, r.stderr
@@ -136,6 +139,8 @@ def test_partial_record_of_a_run_done_by_stages(tmp_path):
     # a finished job's metrics are recorded though its stage is not complete; binary outputs are not
     assert "outputs/sim/eval/open_loop.csv" in rec["files"] and "evaluate" in rec["stages_missing"]
     assert not any(f.endswith(".npz") for f in rec["files"])
+    assert "outputs/sim/policies/linear/seed0/log.csv" not in rec["files"]  # its job has not finished
+    assert rec["outputs_done_per_rule"]["train/train_sim"]["done"] == 0
     assert (out / "outputs/sim/eval/open_loop.csv").read_bytes() == (big / "open_loop.csv").read_bytes()
     page = (out / "summary.md").read_text()
     assert page.startswith("# Results record (partial)") and "No claim is decided" in page

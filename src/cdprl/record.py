@@ -10,8 +10,8 @@
 * ``record.json``: the code's git commit and the config hashes read from the results' provenance sidecars
   (``*.prov.json``, :mod:`cdprl.provenance`), the machine, the wall time per stage summed from the
   Snakemake benchmark files (``results/benchmarks/STAGE/**/*.tsv``, column ``s``) and which stages are
-  complete: a stage is complete when every output file of its rules has the status ``ok`` in
-  ``snakemake --summary --config outdir=RESULTS`` for the given config;
+  complete: a stage is complete when every output file of its rules is done (status ``ok``, plan
+  ``no update``) in ``snakemake --summary --config outdir=RESULTS`` for the given config;
 * ``outputs/``: the finished outputs' small text files (``*.csv``, ``*.json``, ``*.md`` of at most
   ``MAX_OUTPUT_BYTES``; not provenance sidecars), paths as under ``results/``, so a partial record holds
   each finished job's numbers (the evaluations' metrics, the lab match report).
@@ -163,7 +163,8 @@ def stage_wall_times(results: Path) -> dict[str, dict[str, float | int]]:
 
 def stage_status(results: Path, root: Path, configfiles: list[str]) -> dict[str, Any]:
     """Per stage: the output files not up to date, by stage and rule, from ``snakemake --summary`` with
-    ``outdir`` = ``results``. An output is done when its status is ``ok`` (present and not outdated)."""
+    ``outdir`` = ``results``. An output is done when its status is ``ok`` and its plan ``no update``:
+    present, not outdated, and no output of its job missing (a running job's first file is not done)."""
     cmd = [sys.executable, "-m", "snakemake", "--summary", "--nolock", "--configfile", *configfiles]
     cmd += ["--config", f"outdir={results}"]
     res = subprocess.run(cmd, cwd=root, capture_output=True, text=True, check=False)
@@ -171,13 +172,13 @@ def stage_status(results: Path, root: Path, configfiles: list[str]) -> dict[str,
         tail = (res.stderr.strip().splitlines() or ["?"])[-1]
         raise CdprlError(f"{' '.join(configfiles)}: snakemake --summary failed: {tail}")
     rows = list(csv.DictReader(res.stdout.splitlines(), delimiter="\t"))
-    if not rows or "status" not in rows[0] or "rule" not in rows[0]:
-        raise CdprlError("snakemake --summary: no rule/status table in its output (format changed?)")
+    if not rows or not {"status", "rule", "plan"} <= set(rows[0]):
+        raise CdprlError("snakemake --summary: no rule/status/plan table in its output (format changed?)")
     missing: dict[str, list[str]] = {}
     done: dict[str, list[str]] = {}
     rules: dict[str, dict[str, int]] = {}
     for r in rows:
-        st, ok = _stage(r["rule"]), r["status"] == "ok"
+        st, ok = _stage(r["rule"]), r["status"] == "ok" and r["plan"] == "no update"
         path = os.path.relpath(r["output_file"], results)
         (done if ok else missing).setdefault(st, []).append(path)
         count = rules.setdefault(f"{st}/{r['rule']}", {"done": 0, "outputs": 0})
