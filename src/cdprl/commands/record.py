@@ -25,7 +25,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--partial",
         action="store_true",
-        help="record a run being done stage by stage (no summary.md yet): the complete stages' outputs",
+        help="record a run being done stage by stage (no summary.md yet): its finished jobs' outputs",
     )
 
 
