@@ -119,6 +119,24 @@ def test_record_without_sidecar_commits_uses_head_and_says_so(tmp_path):
     assert rec["stages_complete"] == [] and "robot" in rec["stages_missing"]
 
 
+def test_record_without_sidecar_commits_names_the_results_checkout(tmp_path):
+    # a results tree inside another checkout (a worktree of the run) gets that checkout's HEAD, not ours
+    repo = tmp_path / "run"
+    res, out = repo / "results", tmp_path / "record"
+    res.mkdir(parents=True)
+    (res / "summary.md").write_text("# Summary\n")
+    (repo / "README").write_text("run\n")
+    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
+    for args in (["init", "-q"], ["add", "README"], ["commit", "-q", "-m", "run"]):
+        subprocess.run([*git, *args], check=True)
+    commit = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    assert commit != git_state()[0]
+    r = _cdprl("record", "--from", str(res), "--to", str(out))
+    assert r.returncode == 0, r.stderr
+    rec = json.loads((out / "record.json").read_text())
+    assert rec["git_commit"] == commit and "checkout holding the results tree" in rec["git_commit_source"]
+
+
 def test_partial_record_of_a_run_done_by_stages(tmp_path):
     res, out = tmp_path / "results", tmp_path / "record"
     _tree(res)

@@ -62,7 +62,7 @@ def read_sidecars(results: Path) -> list[dict[str, Any]]:
 
 
 def provenance(results: Path, sidecars: list[dict[str, Any]]) -> dict[str, Any]:
-    """git commit(s) and config hashes from the sidecars; HEAD (flagged) when none records a commit."""
+    """git commit(s) and config hashes from the sidecars; a HEAD (flagged) when none records a commit."""
     from cdprl.provenance import git_state
 
     commits: dict[str, list[str]] = {}
@@ -77,12 +77,16 @@ def provenance(results: Path, sidecars: list[dict[str, Any]]) -> dict[str, Any]:
         if main is None:
             main = Counter({c: len(v) for c, v in commits.items()}).most_common(1)[0][0]
         src = "provenance sidecars" + (" (the tables rule's)" if tables else " (the most common)")
-    else:
-        main, _ = git_state()
+    else:  # the checkout that holds the results tree, else this package's: its HEAD at writing
+        main, dirty_head = git_state(results)
+        where = "the checkout holding the results tree"
+        if main is None:
+            main, dirty_head = git_state()
+            where = "this package's checkout (the results tree is not in git)"
         if main is None:
             raise CdprlError(f"{results}: no sidecar records a git commit and this checkout is not in git")
-        src = "HEAD when the record was written: no provenance sidecar records a commit"
-        commits, dirty = {main: []}, False
+        src = f"HEAD of {where} when the record was written: no provenance sidecar records a commit"
+        commits, dirty = {main: []}, bool(dirty_head)
     md5: dict[str, str] = {}
     for s in sidecars:
         if "config_md5" in s:
