@@ -152,6 +152,21 @@ def test_resume_if_compatible_continues_this_run_and_restarts_another(data_path,
     assert _same(_weights(tmp_path / "fresh"), _weights(tmp_path / "part"))
 
 
+def test_a_checkpoint_past_the_run_s_epochs_is_refused_or_restarted(data_path, tmp_path, capsys):
+    """A checkpoint at epoch 3 cannot be resumed by a 2-epoch run: an error under resume=True (nothing
+    changed on disk), a fresh 2-epoch run (its bits) under "if_compatible"."""
+    train(data_path, tmp_path / "part", preset("sim", **TINY), progress=False)
+    short = preset("sim", **{**TINY, "epochs": 2})
+    with pytest.raises(CdprlError, match=r"already at epoch 3 > epochs = 2"):
+        train(data_path, tmp_path / "part", short, progress=False, resume=True)
+    assert json.loads((tmp_path / "part/checkpoint.json").read_text())["epoch"] == 3
+    train(data_path, tmp_path / "fresh", short, progress=False)
+    train(data_path, tmp_path / "part", short, progress=False, resume="if_compatible")
+    assert "already at epoch 3" in capsys.readouterr().err
+    assert _log(tmp_path / "fresh") == _log(tmp_path / "part")
+    assert _same(_weights(tmp_path / "fresh"), _weights(tmp_path / "part"))
+
+
 def test_nan_stops_with_clear_message_and_keeps_last_good_checkpoint(data_path, tmp_path, monkeypatch):
     with pytest.raises(CdprlError, match=r"diverged in epoch 1.*no checkpoint") as e:
         train(data_path, tmp_path / "a", preset("sim", **TINY, value_lr=1e30), progress=False)

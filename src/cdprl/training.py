@@ -217,10 +217,13 @@ def read_checkpoint_meta(path: Path) -> dict[str, Any]:
     return meta
 
 
-def load_checkpoint(out: Path, iql: IQL, gen: torch.Generator) -> dict[str, Any]:
-    """Restore ``iql`` and ``gen`` from out/checkpoint.json; returns the checkpoint metadata."""
+def load_checkpoint(
+    out: Path, iql: IQL, gen: torch.Generator, meta: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """Restore ``iql`` and ``gen`` from out/checkpoint.json (its metadata ``meta`` if already read);
+    returns the checkpoint metadata."""
     path = out / "checkpoint.json"
-    meta = read_checkpoint_meta(path)
+    meta = read_checkpoint_meta(path) if meta is None else meta
     try:
         file = out / meta["file"]
         if sha256_file(file) != meta["sha256"]:
@@ -358,18 +361,14 @@ def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bo
     eval_gen = torch.Generator().manual_seed(config.seed * 65_537 + _EVAL_STREAM)
     eval_batch = data.batch(torch.randint(data.n, (min(config.eval_batch_size, data.n),), generator=eval_gen))
     meta = {"config": config.to_dict(), "dataset": str(ds.path), "dataset_content_hash": ds.content_hash}
-    start = 0
+    start, rows, last_good = 0, [], None
     if resume == "if_compatible":
-        resume = _keep_compatible_checkpoint(out, meta, config.epochs)
-    rows: list[dict[str, Any]] = []
-    if resume:
-        prev = read_checkpoint_meta(out / "checkpoint.json")
-        _check_resumable(prev, meta, out)
+        prev = _compatible_checkpoint(out, meta, config.epochs)
+    else:
+        prev = _resumable_checkpoint(out, meta, config.epochs) if resume else None
+    if prev is not None:
         rows = _resumed_log(prev, out)
-        start = load_checkpoint(out, iql, gen)["epoch"]
-        if start > config.epochs:
-            raise CdprlError(f"{out}/checkpoint.json: already at epoch {start} > epochs = {config.epochs}")
-    last_good = start if resume else None
+        start = last_good = load_checkpoint(out, iql, gen, prev)["epoch"]
     bar_total = None
     t_run = time.perf_counter()
     for epoch in range(start, config.epochs):
@@ -452,22 +451,27 @@ def _resumed_log(prev: dict[str, Any], out: Path) -> list[dict[str, Any]]:
     return rows
 
 
-def _keep_compatible_checkpoint(out: Path, meta: dict[str, Any], epochs: int) -> bool:
-    """True if out/checkpoint.json can be resumed by this run; otherwise remove it (and the tensor
-    files and the log it belongs to) so the run starts afresh, saying why on stderr."""
+def _resumable_checkpoint(out: Path, meta: dict[str, Any], epochs: int) -> dict[str, Any]:
+    """out/checkpoint.json's metadata if this run (``meta``, ``epochs``) can resume it; else CdprlError."""
+    prev = read_checkpoint_meta(out / "checkpoint.json")
+    _check_resumable(prev, meta, out)
+    _resumed_log(prev, out)
+    if int(prev.get("epoch", 0)) > epochs:
+        raise CdprlError(f"{out}/checkpoint.json: already at epoch {prev.get('epoch')} > epochs = {epochs}")
+    return prev
+
+
+def _compatible_checkpoint(out: Path, meta: dict[str, Any], epochs: int) -> dict[str, Any] | None:
+    """out/checkpoint.json's metadata if this run can resume it; otherwise None, and the checkpoint is
+    removed (with the tensor files and the log it belongs to) so the run starts afresh, saying why."""
     try:
-        prev = read_checkpoint_meta(out / "checkpoint.json")
-        _check_resumable(prev, meta, out)
-        _resumed_log(prev, out)
-        if int(prev.get("epoch", 0)) > epochs:
-            raise CdprlError(f"{out}/checkpoint.json: at epoch {prev.get('epoch')} > epochs = {epochs}")
-        return True
+        return _resumable_checkpoint(out, meta, epochs)
     except CdprlError as exc:
         print(f"cdprl train: {exc}; starting afresh", file=sys.stderr)
     (out / "checkpoint.json").unlink()
     shutil.rmtree(out / "checkpoints", ignore_errors=True)
     (out / "log.csv").unlink(missing_ok=True)
-    return False
+    return None
 
 
 def _check_resumable(prev: dict[str, Any], meta: dict[str, Any], out: Path) -> None:
