@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -135,6 +136,40 @@ def test_record_without_sidecar_commits_names_the_results_checkout(tmp_path):
     assert r.returncode == 0, r.stderr
     rec = json.loads((out / "record.json").read_text())
     assert rec["git_commit"] == commit and "checkout holding the results tree" in rec["git_commit_source"]
+
+
+def test_record_judges_outputs_by_the_workflow_that_holds_them(tmp_path):
+    """A results tree inside another workflow checkout (a worktree at another commit) is judged by that
+    checkout's rules and sources: its eval output is older than its own source, so it is not done there,
+    whatever this checkout's workflow says."""
+    run = tmp_path / "run"
+    (run / "workflow").mkdir(parents=True)
+    (run / "config").mkdir()
+    (run / "src").mkdir()
+    (run / "config" / "c.yaml").write_text("outdir: results\n")
+    rules = [("all", 'input: f"{OUT}/robot/a.txt", f"{OUT}/sim/eval/b.csv"')]
+    rules += [
+        (r, f'input: "src/{i}"\n    output: f"{{OUT}}/{o}"\n    shell: "cp {{input}} {{output}}"')
+        for r, i, o in (("robot", "old.py", "robot/a.txt"), ("eval_baseline", "new.py", "sim/eval/b.csv"))
+    ]
+    text = 'OUT = config["outdir"]\n' + "".join(f"\n\nrule {r}:\n    {body}\n" for r, body in rules)
+    (run / "Snakefile").write_text(text)
+    res, out = run / "results", tmp_path / "record"
+    for rel, t in (("src/old.py", 1000), ("results/robot/a.txt", 2000), ("results/sim/eval/b.csv", 2000)):
+        (run / rel).parent.mkdir(parents=True, exist_ok=True)
+        (run / rel).write_text("x\n")
+        os.utime(run / rel, (t, t))
+    (run / "src" / "new.py").write_text("changed after the output was made\n")  # mtime now
+    r = _cdprl("record", "--from", str(res), "--to", str(out), "--partial", "--configfile", "config/c.yaml")
+    assert r.returncode == 0, r.stderr
+    rec = json.loads((out / "record.json").read_text())
+    assert rec["workflow_root"] == str(run.resolve())
+    assert rec["outputs_done_per_rule"] == {
+        "evaluate/eval_baseline": {"done": 0, "outputs": 1},
+        "robot/robot": {"done": 1, "outputs": 1},
+    }
+    assert rec["stages_complete"] == ["robot"] and rec["stages_missing"] == ["evaluate"]
+    assert "outputs/robot/a.txt" not in rec["files"]  # done, but not a csv/json/md
 
 
 def test_partial_record_of_a_run_done_by_stages(tmp_path):

@@ -11,7 +11,9 @@
   (``*.prov.json``, :mod:`cdprl.provenance`), the machine, the wall time per stage summed from the
   Snakemake benchmark files (``results/benchmarks/STAGE/**/*.tsv``, column ``s``) and which stages are
   complete: a stage is complete when every output file of its rules is done (status ``ok``, plan
-  ``no update``) in ``snakemake --summary --config outdir=RESULTS`` for the given config;
+  ``no update``) in ``snakemake --summary --config outdir=RESULTS`` for the given config, run in the
+  workflow checkout that holds the results tree (:func:`workflow_root`: its rules and sources decide what is
+  up to date, not those of the checkout the command runs from);
 * ``outputs/``: the finished outputs' small text files (``*.csv``, ``*.json``, ``*.md`` of at most
   ``MAX_OUTPUT_BYTES``; not provenance sidecars), paths as under ``results/``, so a partial record holds
   each finished job's numbers (the evaluations' metrics, the lab match report).
@@ -165,6 +167,17 @@ def stage_wall_times(results: Path) -> dict[str, dict[str, float | int]]:
     return {k: {**v, "wall_h": v["wall_s"] / 3600} for k, v in out.items()}
 
 
+def workflow_root(results: Path) -> Path:
+    """The checkout whose workflow produced ``results``: the nearest folder above it holding a
+    ``Snakefile`` and ``workflow/``; this package's source tree when the results tree is in none."""
+    from cdprl.bench.collect import _ci_config
+
+    for p in (results, *results.parents):
+        if (p / "Snakefile").is_file() and (p / "workflow").is_dir():
+            return p
+    return _ci_config().parents[1]
+
+
 def stage_status(results: Path, root: Path, configfiles: list[str]) -> dict[str, Any]:
     """Per stage: the output files not up to date, by stage and rule, from ``snakemake --summary`` with
     ``outdir`` = ``results``. An output is done when its status is ``ok`` and its plan ``no update``:
@@ -252,11 +265,10 @@ def write_record(
     max_width: int = MAX_WIDTH_PX,
     partial: bool = False,
 ) -> dict[str, Any]:
-    """Write the record of ``results`` into ``to`` (see the module docstring); returns record.json."""
-    from cdprl.bench.collect import _ci_config
-
+    """Write the record of ``results`` into ``to`` (see the module docstring); returns record.json.
+    ``root``: the workflow checkout to judge the outputs in (default :func:`workflow_root`)."""
     results, to = Path(results).resolve(), Path(to)
-    root = Path(root) if root is not None else _ci_config().parents[1]
+    root = Path(root).resolve() if root is not None else workflow_root(results)
     summary = results / "summary.md"
     if not summary.is_file() and not partial:
         raise CdprlError(
@@ -296,6 +308,7 @@ def write_record(
         "format": FORMAT,
         "results_dir": str(results),
         "config": " ".join(configfiles),
+        "workflow_root": str(root),
         **provenance(results, sidecars),
         "machine": machine(sidecars),
         "partial": not summary.is_file(),
