@@ -14,6 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import pytest
 
+from cdprl.errors import CdprlError
 from cdprl.provenance import config_md5, git_state, write_sidecar
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -199,6 +200,26 @@ def test_partial_record_of_a_run_done_by_stages(tmp_path):
     assert page.startswith("# Results record (partial)") and "No claim is decided" in page
     assert "| robot | robot | 4 / 4 |" in page
     assert "| evaluate | eval_baseline | 2 / " in page
+
+
+def test_earlier_attempts_of_a_resumed_training_are_counted(tmp_path):
+    """elapsed_s restarts at each resume: the attempts before the last end where it drops."""
+    from cdprl.record import earlier_attempts_s, stage_wall_times
+
+    res = tmp_path / "results"
+    log = res / "lab" / "policies" / "experiment" / "seed0" / "log.csv"
+    log.parent.mkdir(parents=True)
+    elapsed = [10.0, 20.0, 30.0, 9.0, 18.0, 8.0, 16.0]  # three attempts: 30 s, 18 s, then the last run
+    log.write_text("epoch,elapsed_s\n" + "".join(f"{i + 1},{e}\n" for i, e in enumerate(elapsed)))
+    assert earlier_attempts_s(log) == 48.0
+    (res / "benchmarks" / "train").mkdir(parents=True)
+    (res / "benchmarks" / "train" / "experiment_seed0.tsv").write_text("s\tcpu_time\n17.5\t17.0\n")
+    walls = stage_wall_times(res, ["lab/policies/experiment/seed0/log.csv"])
+    assert walls["train"]["wall_s"] == 65.5 and walls["train"]["resumed_jobs"] == 1
+    assert stage_wall_times(res)["train"]["wall_s"] == 17.5  # a running job's log is not counted
+    log.write_text("epoch,steps\n1,10\n")
+    with pytest.raises(CdprlError, match=r"log\.csv: not a training log"):
+        earlier_attempts_s(log)
 
 
 def test_record_refuses_without_summary(tmp_path):

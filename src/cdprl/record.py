@@ -9,7 +9,8 @@
 * ``figures/``: every ``*.png`` under ``results/figures``, downscaled to at most ``MAX_WIDTH_PX`` wide;
 * ``record.json``: the code's git commit and the config hashes read from the results' provenance sidecars
   (``*.prov.json``, :mod:`cdprl.provenance`), the machine, the wall time per stage summed from the
-  Snakemake benchmark files (``results/benchmarks/STAGE/**/*.tsv``, column ``s``) and which stages are
+  Snakemake benchmark files (``results/benchmarks/STAGE/**/*.tsv``, column ``s``; a resumed training adds
+  its earlier attempts from its log, :func:`earlier_attempts_s`) and which stages are
   complete: a stage is complete when every output file of its rules is done (status ``ok``, plan
   ``no update``) in ``snakemake --summary --config outdir=RESULTS`` for the given config, run in the
   workflow checkout that holds the results tree (:func:`workflow_root`: its rules and sources decide what is
@@ -25,6 +26,7 @@ earlier record in ``to`` listed that this one does not write are removed.
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import os
 import platform
@@ -32,6 +34,7 @@ import shutil
 import subprocess
 import sys
 from collections import Counter
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -146,8 +149,23 @@ def machine(sidecars: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def stage_wall_times(results: Path) -> dict[str, dict[str, float | int]]:
-    """Per stage (the folder under ``results/benchmarks``): jobs, summed wall ``s`` and ``cpu_time``."""
+def earlier_attempts_s(log: Path) -> float:
+    """Training time [s] of a resumed training's earlier attempts, from its log.csv: ``elapsed_s`` restarts
+    at each resume (:mod:`cdprl.training`), so every segment but the last ends an attempt that the job's
+    Snakemake benchmark (its last run only) does not count; 0 for a training run in one go. An attempt
+    of one epoch that ran faster than the resumed first epoch shows no drop: at most that epoch is missed."""
+    with log.open(newline="") as f:
+        try:
+            elapsed = [float(r["elapsed_s"]) for r in csv.DictReader(f)]
+        except (KeyError, TypeError, ValueError):
+            raise CdprlError(f"{log}: not a training log (no numeric elapsed_s column)") from None
+    return sum(a for a, b in itertools.pairwise(elapsed) if b < a)
+
+
+def stage_wall_times(results: Path, done: Sequence[str] = ()) -> dict[str, dict[str, float | int]]:
+    """Per stage (the folder under ``results/benchmarks``): jobs, summed wall ``s`` and ``cpu_time``; the
+    train stage adds the earlier attempts of its resumed trainings (the finished ones, ``done``: output
+    paths under ``results``) as ``earlier_attempts_s`` to its wall time."""
     out: dict[str, dict[str, float | int]] = {}
     root = results / "benchmarks"
     for p in sorted(root.rglob("*.tsv")) if root.is_dir() else []:
@@ -164,6 +182,13 @@ def stage_wall_times(results: Path) -> dict[str, dict[str, float | int]]:
         except ValueError:
             raise CdprlError(f"{p}: non-numeric wall time {rows[-1]['s']!r}") from None
         st["jobs"] += 1
+    logs = [results / rel for rel in done if Path(rel).name == "log.csv" and "policies" in Path(rel).parts]
+    extra = {p: earlier_attempts_s(p) for p in logs}
+    if any(extra.values()):
+        st = out.setdefault("train", {"jobs": 0, "wall_s": 0.0, "cpu_time_s": 0.0})
+        st["earlier_attempts_s"] = sum(extra.values())
+        st["resumed_jobs"] = sum(v > 0 for v in extra.values())
+        st["wall_s"] += st["earlier_attempts_s"]
     return {k: {**v, "wall_h": v["wall_s"] / 3600} for k, v in out.items()}
 
 
@@ -281,7 +306,7 @@ def write_record(
     sidecars = read_sidecars(results)
     configfiles = [configfile] if isinstance(configfile, str) else list(configfile)
     status = stage_status(results, root, configfiles)
-    walls = stage_wall_times(results)
+    walls = stage_wall_times(results, [p for v in status["_done_outputs"].values() for p in v])
     written: list[str] = []
     to.mkdir(parents=True, exist_ok=True)
     page = summary.read_text() if summary.is_file() else status_page(status, walls)

@@ -67,6 +67,8 @@ LOG_COLUMNS = (
     "steps_per_s",
     "elapsed_s",
 )
+# timing, not compared bit for bit; elapsed_s [s] counts from this process's first epoch, so it restarts
+# at a resume (cdprl.record.earlier_attempts_s reads the attempts of a resumed training from the drops)
 TIMING_COLUMNS = ("steps_per_s", "elapsed_s")
 _STEP_KEYS = ("v_loss", "q_loss", "v_mean", "adv_mean")
 _POLICY_KEYS = ("policy_loss", "weight_mean")
