@@ -253,11 +253,22 @@ def test_live_loop_stops_on_a_non_finite_action_without_writing_it():
 def test_lab_evaluate_with_a_nan_policy_fails_and_writes_no_metrics(tmp_path, capsys):
     pol = _policy(tmp_path / "nan_policy", float("nan"))
     out = tmp_path / "lab_eval"
-    rc = cli(
-        ["lab", "evaluate", "--config", CFG, "--controller", "drl", "--policy", str(pol), "--out", str(out)]
-    )
+    prov = tmp_path / "metrics.prov.json"
+    argv = [
+        "lab",
+        "evaluate",
+        "--config",
+        CFG,
+        "--controller",
+        "drl",
+        "--policy",
+        str(pol),
+        "--out",
+        str(out),
+    ]
+    rc = cli([*argv, "--prov", str(prov)])
     err = capsys.readouterr().err.strip().splitlines()[-1]
-    assert rc != 0 and not (out / "metrics.json").exists()
+    assert rc != 0 and not (out / "metrics.json").exists() and not prov.exists()
     assert "the policy loop stopped: cycle 0" in err and str(pol / "policy.safetensors") in err
 
 

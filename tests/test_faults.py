@@ -7,6 +7,7 @@ and the settings must agree on). The counts are in README "Reliability".
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 
@@ -819,8 +820,14 @@ def test_the_dataset_kind_must_fit_the_preset_and_the_controller(tmp_path, capsy
         assert capsys.readouterr().err.strip().splitlines() == [message]
     assert not any((tmp_path / d).exists() for d in "abcde")
     for preset, data in (("experiment", exp), ("sim", sim)):  # each domain's own data trains
-        assert cli([*d3, "--dataset", str(data), "--preset", preset, "--out", str(tmp_path / preset)]) == 0
+        prov = tmp_path / f"{preset}.prov.json"
+        argv = [*d3, "--dataset", str(data), "--preset", preset, "--out", str(tmp_path / preset)]
+        assert cli([*argv, "--prov", str(prov)]) == 0
         assert (tmp_path / preset / "policy.json").is_file()
+        rec = json.loads(prov.read_text())
+        assert (
+            rec["rule"] == "train_d3rlpy" and rec["params"]["preset"] == preset and str(data) in rec["inputs"]
+        )
 
 
 def test_action_scale_m_is_covered_by_the_content_hash(tmp_path):

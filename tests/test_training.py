@@ -222,6 +222,43 @@ def test_cli(data_path, tmp_path, capsys):
     assert "epochs=many" in capsys.readouterr().err
 
 
+def test_cli_provenance_sidecar_names_the_run(data_path, tmp_path, capsys):
+    """--prov: the config the policy was trained with, the dataset's sha256, the seed, and how many epochs
+    a resumed run took over from its checkpoint."""
+    from cdprl.provenance import config_md5, sha256_file
+
+    out, prov = tmp_path / "run", tmp_path / "run" / "policy.prov.json"
+    base = [
+        "train",
+        "--dataset",
+        str(data_path),
+        "--preset",
+        "experiment",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
+    sets = [
+        "--set",
+        "hidden=32,32",
+        "--set",
+        "batch_size=64",
+        "--set",
+        "steps_per_epoch=5",
+        "--set",
+        "seed=3",
+    ]
+    assert cli_main([*base, *sets, "--set", "epochs=1", "--prov", str(prov)]) == 0
+    rec = json.loads(prov.read_text())
+    meta = load_policy(out).meta["config"]
+    assert rec["rule"] == "train" and rec["seed"] == 3 and rec["params"] == meta
+    assert rec["config_md5"] == config_md5(meta) and rec["extra"]["epochs_resumed"] == 0
+    assert rec["inputs"] == {str(data_path): sha256_file(data_path)}
+    assert cli_main([*base, *sets, "--set", "epochs=2", "--resume", "--prov", str(prov)]) == 0
+    assert json.loads(prov.read_text())["extra"]["epochs_resumed"] == 1
+    capsys.readouterr()
+
+
 def test_parse_overrides_types():
     got = parse_overrides(
         ["hidden=64,64", "normalize_observations=false", "reward_transform=none", "beta=0.2", "seed=3"]

@@ -256,6 +256,10 @@ def test_design_and_exploration_options_run_at_ci_scale(tmp_path):
     assert arch["gain"] == {"feature": "xyz_delta", "columns": [30, 31, 32], "max": 0.05}
     critics = json.loads((pol / "critics.json").read_text())["architecture"]
     assert critics["obs_features"] == ["xyz_delta"] and critics["input_columns"] == [16, 17, 18, 30, 31, 32]
+    prov = json.loads((pol / "policy.prov.json").read_text())  # each job names the code and config
+    assert prov["rule"] == "train" and prov["params"]["actor_gain"] == "xyz_delta" and prov["git_commit"]
+    ev = json.loads((out / "lab" / "eval" / "drl" / "seed0" / "metrics.prov.json").read_text())
+    assert ev["rule"] == "lab_evaluate" and ev["extra"]["controller"] == "drl" and ev["git_commit"]
     rows = (out / "tables" / "lab_table.csv").read_text()
     assert "drl,end_mm" in rows and "calibrated,end_mm" in rows
     from cdprl.dataset import read_dataset

@@ -437,7 +437,13 @@ def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bo
             )
     _export(out, iql, data, ds, config)
     last = {k: int(v) if k in ("epoch", "steps") else float(v) for k, v in (rows[-1] if rows else {}).items()}
-    return {"out_dir": str(out), "epochs": config.epochs, "steps": iql.step, "last": last}
+    return {
+        "out_dir": str(out),
+        "epochs": config.epochs,
+        "steps": iql.step,
+        "resumed_epochs": start,
+        "last": last,
+    }
 
 
 def _resumed_log(prev: dict[str, Any], out: Path) -> list[dict[str, Any]]:

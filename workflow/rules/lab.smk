@@ -60,6 +60,7 @@ rule train_experiment:
         policy=f"{OUT}/lab/policies/experiment/seed{{seed}}/policy.safetensors",
         sidecar=f"{OUT}/lab/policies/experiment/seed{{seed}}/policy.json",
         log_csv=f"{OUT}/lab/policies/experiment/seed{{seed}}/log.csv",
+        prov=f"{OUT}/lab/policies/experiment/seed{{seed}}/policy.prov.json",
     log:
         f"{OUT}/logs/train/experiment_seed{{seed}}.log",
     benchmark:
@@ -73,7 +74,8 @@ rule train_experiment:
         train=lambda wc: experiment_train_args(int(wc.seed)),
         outdir=lambda wc, output: os.path.dirname(output.policy),
     shell:
-        "cdprl {params.train} --dataset {input.dataset:q} --out {params.outdir:q} --no-progress > {log:q} 2>&1"
+        "cdprl {params.train} --dataset {input.dataset:q} --out {params.outdir:q} --no-progress "
+        "--prov {output.prov:q} > {log:q} 2>&1"
 
 
 rule lab_evaluate:
@@ -84,6 +86,7 @@ rule lab_evaluate:
     output:
         metrics=f"{OUT}/lab/eval/{{controller}}/seed{{seed}}/metrics.json",
         series=f"{OUT}/lab/eval/{{controller}}/seed{{seed}}/series.csv",
+        prov=f"{OUT}/lab/eval/{{controller}}/seed{{seed}}/metrics.prov.json",
     log:
         f"{OUT}/logs/lab/eval_{{controller}}_seed{{seed}}.log",
     benchmark:
@@ -99,4 +102,4 @@ rule lab_evaluate:
         outdir=lambda wc, output: os.path.dirname(output.metrics),
     shell:
         "cdprl lab evaluate --config {params.cfg:q} --controller {wildcards.controller} {params.policy} "
-        "--seed {wildcards.seed} --out {params.outdir:q} > {log:q} 2>&1"
+        "--seed {wildcards.seed} --out {params.outdir:q} --prov {output.prov:q} > {log:q} 2>&1"

@@ -12,6 +12,7 @@ rule train_sim:
         policy=f"{OUT}/sim/policies/{{policy}}/seed{{seed}}/policy.safetensors",
         sidecar=f"{OUT}/sim/policies/{{policy}}/seed{{seed}}/policy.json",
         log_csv=f"{OUT}/sim/policies/{{policy}}/seed{{seed}}/log.csv",
+        prov=f"{OUT}/sim/policies/{{policy}}/seed{{seed}}/policy.prov.json",
     log:
         f"{OUT}/logs/train/{{policy}}_seed{{seed}}.log",
     benchmark:
@@ -26,4 +27,4 @@ rule train_sim:
         outdir=lambda wc, output: os.path.dirname(output.policy),
     shell:
         "cdprl train --dataset {input.dataset:q} --preset sim --out {params.outdir:q} {params.sets} "
-        "--resume-if-compatible --no-progress > {log:q} 2>&1"
+        "--resume-if-compatible --no-progress --prov {output.prov:q} > {log:q} 2>&1"

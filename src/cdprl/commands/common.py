@@ -30,6 +30,13 @@ def read_config(value: str) -> dict[str, Any]:
     return load_config(value)
 
 
+def policy_files(policy: str | os.PathLike | None) -> list[str]:
+    """A policy folder's files a result depends on (weights and their sidecar, not its provenance), for a
+    provenance sidecar's ``inputs``; none without a policy."""
+    names = ("policy.json", "policy.safetensors")
+    return [str(Path(policy) / n) for n in names if (Path(policy) / n).is_file()] if policy else []
+
+
 def check_outputs(
     files: Iterable[str | os.PathLike | None] = (), folders: Iterable[str | os.PathLike] = ()
 ) -> None:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cdprl.commands.common import add_config_argument, check_outputs, read_config
+from cdprl.commands.common import add_config_argument, check_outputs, policy_files, read_config
 from cdprl.evaluate import CONTROLLERS, evaluate, write_rows
 from cdprl.io import atomic_path
 from cdprl.provenance import write_sidecar
@@ -35,7 +35,7 @@ def main(args: argparse.Namespace) -> int:
         with open(tmp, "wb") as f:
             np.savez(f, **series)
     if args.prov:
-        inputs = sorted(str(f) for f in Path(args.policy).glob("policy.*")) if args.policy else []
+        inputs = policy_files(args.policy)
         write_sidecar(
             args.prov,
             "evaluate",

@@ -27,7 +27,7 @@ import json
 import sys
 from collections.abc import Callable
 
-from cdprl.commands.common import add_config_argument, check_outputs
+from cdprl.commands.common import add_config_argument, check_outputs, policy_files
 from cdprl.errors import CdprlError
 
 
@@ -78,6 +78,7 @@ def _add_record(sub) -> None:
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--label", default=None)
     e.add_argument("--out", required=True, help="output folder")
+    e.add_argument("--prov", help="provenance sidecar (JSON) to write")
 
 
 def _config(args: argparse.Namespace) -> dict:
@@ -119,8 +120,14 @@ def _evaluate(args: argparse.Namespace) -> int:
     from cdprl.lab.testline import evaluate_testline
 
     cfg, label = _config(args), args.label or args.controller
-    check_outputs(folders=[args.out])
+    check_outputs(folders=[args.out], files=[args.prov])
     m = evaluate_testline(cfg, args.controller, args.policy, label, args.seed, args.out, args.dataset)
+    if args.prov:
+        from cdprl.provenance import write_sidecar
+
+        inputs = policy_files(args.policy) + ([args.dataset] if args.dataset else [])
+        extra = {"controller": args.controller, "label": label}
+        write_sidecar(args.prov, "lab_evaluate", cfg, inputs=inputs, seed=args.seed, extra=extra)
     print(json.dumps({k: m[k] for k in ("controller", "seed", "end_mm", "rms_mm")}))
     return 0
 

@@ -47,6 +47,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "otherwise remove it and start afresh (the workflow's jobs)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--prov", help="provenance sidecar (JSON) to write once the policy is exported")
 
 
 def _parse_value(key: str, text: str, tp: Any) -> Any:
@@ -121,7 +122,12 @@ def main(args: argparse.Namespace) -> int:
     overrides = parse_overrides(args.overrides)
     check_reward_settings(args.preset, overrides)
     cfg = preset(args.preset, **overrides)
-    check_outputs(folders=[args.out])
+    check_outputs(folders=[args.out], files=[args.prov])
     summary = train(args.dataset, args.out, cfg, progress=not args.no_progress, resume=_resume(args))
+    if args.prov:
+        from cdprl.provenance import write_sidecar
+
+        extra = {"preset": args.preset, "learner": "cdprl", "epochs_resumed": summary["resumed_epochs"]}
+        write_sidecar(args.prov, "train", cfg.to_dict(), inputs=[args.dataset], seed=cfg.seed, extra=extra)
     print(json.dumps(summary["last"], sort_keys=False))
     return 0

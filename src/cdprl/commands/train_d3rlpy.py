@@ -39,6 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="a setting or d3rlpy config field (repeatable), e.g. --set steps=5000 --set batch_size=512",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--prov", help="provenance sidecar (JSON) to write once the policy is exported")
 
 
 def parse_settings(algo: str, items: list[str]) -> dict[str, Any]:
@@ -67,7 +68,7 @@ def main(args: argparse.Namespace) -> int:
 
     config_class(args.algo)  # a bad algo fails before anything is read
     settings = parse_settings(args.algo, args.overrides)
-    check_outputs(folders=[args.out])
+    check_outputs(folders=[args.out], files=[args.prov])
     summary = train_d3rlpy(
         args.dataset,
         args.out,
@@ -77,5 +78,10 @@ def main(args: argparse.Namespace) -> int:
         preset=args.preset,
         **settings,
     )
+    if args.prov:
+        from cdprl.provenance import write_sidecar
+
+        params = {"algo": args.algo, "preset": args.preset, **settings}
+        write_sidecar(args.prov, "train_d3rlpy", params, inputs=[args.dataset], seed=args.seed)
     print(json.dumps(summary["last"], sort_keys=False))
     return 0
