@@ -152,6 +152,20 @@ def test_resume_if_compatible_continues_this_run_and_restarts_another(data_path,
     assert _same(_weights(tmp_path / "fresh"), _weights(tmp_path / "part"))
 
 
+def test_a_finished_training_rerun_exports_from_its_last_checkpoint(data_path, tmp_path):
+    """The workflow reruns a finished training when its code changed, after deleting its outputs: the
+    checkpoint at the last epoch is taken over, and the policy, its sidecar and the log come back
+    unchanged without training again."""
+    cfg = preset("sim", **TINY)
+    train(data_path, tmp_path / "run", cfg, progress=False)
+    before = _log(tmp_path / "run"), _weights(tmp_path / "run")
+    for name in ("policy.safetensors", "policy.json", "log.csv"):
+        (tmp_path / "run" / name).unlink()
+    summary = train(data_path, tmp_path / "run", cfg, progress=False, resume="if_compatible")
+    assert summary["resumed_epochs"] == 3 and summary["last"]["epoch"] == 3
+    assert _log(tmp_path / "run") == before[0] and _same(_weights(tmp_path / "run"), before[1])
+
+
 def test_a_checkpoint_past_the_run_s_epochs_is_refused_or_restarted(data_path, tmp_path, capsys):
     """A checkpoint at epoch 3 cannot be resumed by a 2-epoch run: an error under resume=True (nothing
     changed on disk), a fresh 2-epoch run (its bits) under "if_compatible"."""

@@ -435,6 +435,7 @@ def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bo
                 f"{s / dt:.0f} steps/s ETA {bar_total}",
                 file=sys.stderr,
             )
+    _write_log(out / "log.csv", rows)  # also when the checkpoint was already at the last epoch
     _export(out, iql, data, ds, config)
     last = {k: int(v) if k in ("epoch", "steps") else float(v) for k, v in (rows[-1] if rows else {}).items()}
     return {
