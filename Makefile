@@ -8,8 +8,15 @@ STAMP := $(VENV)/.installed
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 CORES ?= 2
 CONFIG ?= config/config.yaml
+# the learned-compensation design, run on the lab half of the workflow beside the paper-faithful run: its
+# own outdir (the overlay's `outdir`), recordings, 5 trainings, test line and held-out lab lines
+DESIGN ?= config/designs/gain_constant.yaml
+DESIGN_OUT ?= results/designs/gain_constant
+DESIGN_RUN = --configfile $(CONFIG) $(DESIGN) config/study_lab_only.yaml
+# `make record PARTIAL=--partial` records a run done by stage targets (docs/results/paper/)
+PARTIAL ?=
 
-.PHONY: env reproduce quick ci-run test lint format bench bless clean
+.PHONY: env reproduce record quick ci-run test lint format bench bless clean
 
 env: $(STAMP)
 
@@ -23,7 +30,14 @@ $(STAMP): envs/requirements.txt pyproject.toml setup.py src/cdprl/drives.pyx
 
 reproduce: env
 	$(BIN)/snakemake --cores $(CORES) --configfile $(CONFIG)
+	$(BIN)/snakemake --cores $(CORES) $(DESIGN_RUN) -- $(DESIGN_OUT)/tables/lab_table.csv \
+	  $(DESIGN_OUT)/tables/generalisation.csv
 	$(BIN)/snakemake --configfile $(CONFIG) --report results/report.html
+
+record: env  # the results record of `make reproduce`: the paper-faithful run, then the design (lab half)
+	$(BIN)/cdprl record --from results --to docs/results/paper --configfile $(CONFIG) $(PARTIAL)
+	$(BIN)/cdprl record --from $(DESIGN_OUT) --to docs/results/paper/designs/$(notdir $(DESIGN_OUT)) \
+	  --partial $(DESIGN_RUN)
 
 quick: env
 	$(BIN)/snakemake --cores $(CORES) --configfile config/quick.yaml
