@@ -3,6 +3,7 @@ terminated rule, claim G, the figure data, and which rules see the section (dry 
 
 from __future__ import annotations
 
+import csv
 import math
 import re
 import subprocess
@@ -202,11 +203,20 @@ def test_table_round_trip(tmp_path):
             ("lab", "drl", "experiment", 1, "x", 0.4, 3.0, True),
         ]
     )
+    rows[1]["reason"] = "cycle 7: tension 2510 N > max, cable 3 | stop"  # a comma and a bar survive
     g.write_table(rows, tmp_path / "a.csv")
     back = g.read_table([tmp_path / "a.csv"])
     assert [r["policy"] for r in back] == ["-", "experiment"]
     assert back[0]["end_mm"] == 1.5 and math.isnan(back[1]["end_mm"]) and back[1]["terminated"] == 1
+    assert [r["reason"] for r in back] == ["", rows[1]["reason"]]
     assert (tmp_path / "a.csv").read_text().splitlines()[0] == ",".join(g.COLUMNS)
+    md = g.table_markdown(back)
+    assert "| drl_experiment | 1 | x | +0.4 | cycle 7: tension 2510 N > max, cable 3 / stop |" in md
+    old = tmp_path / "old.csv"  # a table written before the reason column: read, reasons empty
+    with open(tmp_path / "a.csv", newline="") as f:
+        table = [line[:-1] for line in csv.reader(f)]
+    old.write_text("\n".join(",".join(line) for line in table) + "\n")
+    assert "reason" not in old.read_text() and [r["reason"] for r in g.read_table([old])] == ["", ""]
 
 
 def test_claim_g_known_ratios():
@@ -339,3 +349,5 @@ def test_a_run_whose_vicon_log_does_not_match_is_a_failure(tmp_path):
     assert m["terminated"] is True and m["reason"].startswith("timeline match failed: cost")
     rows = g.run_lab(cfg, "open_loop", None, 0, hull={n: False for n, *_ in g.entries(cfg)})
     assert rows and all(r["terminated"] == 1 and np.isnan(r["end_mm"]) for r in rows)
+    assert all(r["reason"].startswith("timeline match failed: cost") for r in rows)  # the row says why
+    assert "## lab: terminated runs" in g.table_markdown(rows)

@@ -22,8 +22,8 @@ of the training reference positions of its branch (simulation: the linear and ci
 trajectories; lab: the experiment paths), sampled at the action cycle as the datasets hold them.
 
 Table (:data:`COLUMNS`): one row per (branch, controller, policy, seed, trajectory, payload); a terminated
-episode (a guard tripped or the plant failed) has ``terminated`` = 1 and NaN errors, and is counted, never
-averaged (:func:`aggregate`).
+episode (a guard tripped or the plant failed) has ``terminated`` = 1, NaN errors and the stop's ``reason``,
+and is counted, never averaged (:func:`aggregate`).
 """
 
 from __future__ import annotations
@@ -83,7 +83,9 @@ COLUMNS = (
     "rms_mm",
     "max_mm",
     "terminated",
+    "reason",
 )
+OPTIONAL = ("reason",)  # absent from tables written before it existed: read as ""
 ERRORS = ("end_mm", "rms_mm", "max_mm")
 NO_POLICY = "-"
 HULL_TOL_M = 1e-6  # a reference position this close to the hull counts as inside (rounding only)
@@ -306,6 +308,7 @@ def load_robots(cfg: dict[str, Any]) -> dict[str, Robot]:
 
 # ---- runs -----------------------------------------------------------------------------------------------
 def _row(branch, controller, policy, seed, traj, payload, inside, metrics, terminated) -> dict[str, Any]:
+    """One table row; ``metrics`` of a finished episode, or of a terminated one (its ``reason`` kept)."""
     errs = {k: (float("nan") if terminated else float(metrics[k])) for k in ERRORS}
     return {
         "branch": branch,
@@ -317,6 +320,7 @@ def _row(branch, controller, policy, seed, traj, payload, inside, metrics, termi
         "in_hull": int(inside),
         **errs,
         "terminated": int(terminated),
+        "reason": str(metrics.get("reason") or "") if terminated else "",
     }
 
 
@@ -428,8 +432,8 @@ def run_lab(
                         line_cfg, controller, policy_dir, controller, seed, tmp, dataset, payload_rel=p
                     )
                     stop = bool(m["terminated"])
-                except PlantFailure:
-                    m, stop = {}, True
+                except PlantFailure as exc:
+                    m, stop = {"reason": f"plant failure: {' '.join(str(exc).split())}"}, True
             rows.append(_row("lab", controller, policy, seed, name, p, inside[name], m, stop))
     return rows
 
@@ -447,9 +451,10 @@ def read_table(paths: Sequence[str | os.PathLike]) -> list[dict[str, Any]]:
     of the trajectories (first appearance), payload."""
     rows = []
     for p in paths:
-        for r in read_csv(p, required=COLUMNS):
+        for r in read_csv(p, required=[c for c in COLUMNS if c not in OPTIONAL]):
             rows.append(
                 {
+                    "reason": "",
                     **r,
                     "seed": int(r["seed"]),
                     "payload_rel": float(r["payload_rel"]),
@@ -536,7 +541,21 @@ def table_markdown(rows: Sequence[dict[str, Any]]) -> str:
         out.append("| in hull | " + " | ".join("yes" if hull[(branch, t)] else "no" for t in trajs) + " |")
         out += [f"| {c} | " + " | ".join(_cell(*per[(branch, c, t)]) for t in trajs) + " |" for c in labels]
         out.append("")
+        out += _terminated_markdown(branch, [r for r in sub if r["terminated"]])
     return "\n".join(out)
+
+
+def _terminated_markdown(branch: str, dead: Sequence[dict[str, Any]]) -> list[str]:
+    """Lines listing ``branch``'s terminated runs with the reason each stopped (none: no lines)."""
+    if not dead:
+        return []
+    out = [f"## {branch}: terminated runs", "", "| controller | seed | trajectory | payload | reason |"]
+    out.append("|---|---|---|---|---|")
+    for r in dead:
+        reason = r["reason"].replace("|", "/") or "?"
+        cells = (label(r), r["seed"], r["trajectory"], f"{r['payload_rel']:+g}", reason)
+        out.append("| " + " | ".join(str(c) for c in cells) + " |")
+    return [*out, ""]
 
 
 def write_markdown(rows: Sequence[dict[str, Any]], path: str | os.PathLike) -> None:
