@@ -73,18 +73,18 @@ def test_ratios_verdicts_and_not_run(tmp_path):
 
 def test_generalisation_ratio_counts_terminated_as_failure(tmp_path):
     rows = [
-        ("lab", "open_loop", "", 0, "l1", 0.0, 1, 10.0, 5, 12, 0),
-        ("lab", "open_loop", "", 0, "l1", 0.4, 1, 20.0, 5, 12, 0),
-        ("lab", "drl", "experiment", 0, "l1", 0.0, 1, 4.0, 3, 5, 0),
-        ("lab", "drl", "experiment", 1, "l1", 0.0, 1, 6.0, 3, 5, 0),
-        ("lab", "drl", "experiment", 0, "l1", 0.4, 1, 10.0, 3, 5, 0),
-        ("sim", "drl", "linear", 0, "s1", 0.0, 1, 100.0, 3, 5, 0),  # other branch: ignored
+        ("lab", "open_loop", "", 0, "l1", 0.0, 1, 10.0, 5, 12, 0, ""),
+        ("lab", "open_loop", "", 0, "l1", 0.4, 1, 20.0, 5, 12, 0, ""),
+        ("lab", "drl", "experiment", 0, "l1", 0.0, 1, 4.0, 3, 5, 0, ""),
+        ("lab", "drl", "experiment", 1, "l1", 0.0, 1, 6.0, 3, 5, 0, ""),
+        ("lab", "drl", "experiment", 0, "l1", 0.4, 1, 10.0, 3, 5, 0, ""),
+        ("sim", "drl", "linear", 0, "s1", 0.0, 1, 100.0, 3, 5, 0, ""),  # other branch: ignored
     ]
     p = tmp_path / "generalisation.csv"
     write_csv(p, GEN, rows)
     ratio, pairs, dead = gen_lab_ratio(p)
     assert (pairs, dead) == (2, 0) and ratio == pytest.approx((5 / 10 + 10 / 20) / 2)
-    write_csv(p, GEN, [*rows, ("lab", "drl", "experiment", 1, "l1", 0.4, 1, float("nan"), 3, 5, 1)])
+    write_csv(p, GEN, [*rows, ("lab", "drl", "experiment", 1, "l1", 0.4, 1, float("nan"), 3, 5, 1, "stop")])
     ratio, pairs, dead = gen_lab_ratio(p)
     assert dead == 1 and math.isinf(ratio)
 
