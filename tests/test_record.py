@@ -122,21 +122,26 @@ def test_record_without_sidecar_commits_uses_head_and_says_so(tmp_path):
 
 
 def test_record_without_sidecar_commits_names_the_results_checkout(tmp_path):
-    # a results tree inside another checkout (a worktree of the run) gets that checkout's HEAD, not ours
+    # a results tree inside another workflow checkout (a worktree of the run) gets that checkout's HEAD
     repo = tmp_path / "run"
     res, out = repo / "results", tmp_path / "record"
     res.mkdir(parents=True)
+    (repo / "workflow").mkdir()
     (res / "summary.md").write_text("# Summary\n")
-    (repo / "README").write_text("run\n")
+    (repo / "config").mkdir()
+    (repo / "config" / "c.yaml").write_text("outdir: results\n")
+    (repo / "Snakefile").write_text('rule robot:\n    output: "results/x.txt"\n    shell: "touch {output}"\n')
     git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
-    for args in (["init", "-q"], ["add", "README"], ["commit", "-q", "-m", "run"]):
+    for args in (["init", "-q"], ["add", "Snakefile"], ["commit", "-q", "-m", "run"]):
         subprocess.run([*git, *args], check=True)
     commit = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
     assert commit != git_state()[0]
-    r = _cdprl("record", "--from", str(res), "--to", str(out))
+    r = _cdprl("record", "--from", str(res), "--to", str(out), "--configfile", "config/c.yaml")
     assert r.returncode == 0, r.stderr
     rec = json.loads((out / "record.json").read_text())
-    assert rec["git_commit"] == commit and "checkout holding the results tree" in rec["git_commit_source"]
+    assert rec["git_commit"] == commit and rec["git_commit_source"].startswith(
+        f"HEAD of the workflow checkout {repo}"
+    )
 
 
 def test_record_judges_outputs_by_the_workflow_that_holds_them(tmp_path):
@@ -161,6 +166,9 @@ def test_record_judges_outputs_by_the_workflow_that_holds_them(tmp_path):
         (run / rel).write_text("x\n")
         os.utime(run / rel, (t, t))
     (run / "src" / "new.py").write_text("changed after the output was made\n")  # mtime now
+    git = ["git", "-C", str(run), "-c", "user.name=t", "-c", "user.email=t@t"]
+    for args in (["init", "-q"], ["add", "Snakefile"], ["commit", "-q", "-m", "run"]):
+        subprocess.run([*git, *args], check=True)
     r = _cdprl("record", "--from", str(res), "--to", str(out), "--partial", "--configfile", "config/c.yaml")
     assert r.returncode == 0, r.stderr
     rec = json.loads((out / "record.json").read_text())

@@ -66,8 +66,9 @@ def read_sidecars(results: Path) -> list[dict[str, Any]]:
     return out
 
 
-def provenance(results: Path, sidecars: list[dict[str, Any]]) -> dict[str, Any]:
-    """git commit(s) and config hashes from the sidecars; a HEAD (flagged) when none records a commit."""
+def provenance(results: Path, sidecars: list[dict[str, Any]], root: Path) -> dict[str, Any]:
+    """git commit(s) and config hashes from the sidecars; when none records a commit, the HEAD (flagged)
+    of ``root``, the workflow checkout that holds the results (:func:`workflow_root`)."""
     from cdprl.provenance import git_state
 
     commits: dict[str, list[str]] = {}
@@ -82,15 +83,11 @@ def provenance(results: Path, sidecars: list[dict[str, Any]]) -> dict[str, Any]:
         if main is None:
             main = Counter({c: len(v) for c, v in commits.items()}).most_common(1)[0][0]
         src = "provenance sidecars" + (" (the tables rule's)" if tables else " (the most common)")
-    else:  # the checkout that holds the results tree, else this package's: its HEAD at writing
-        main, dirty_head = git_state(results)
-        where = "the checkout holding the results tree"
+    else:
+        main, dirty_head = git_state(root)
         if main is None:
-            main, dirty_head = git_state()
-            where = "this package's checkout (the results tree is not in git)"
-        if main is None:
-            raise CdprlError(f"{results}: no sidecar records a git commit and this checkout is not in git")
-        src = f"HEAD of {where} when the record was written: no provenance sidecar records a commit"
+            raise CdprlError(f"{results}: no sidecar records a git commit and {root} is not in git")
+        src = f"HEAD of the workflow checkout {root} when the record was written: no sidecar records a commit"
         commits, dirty = {main: []}, bool(dirty_head)
     md5: dict[str, str] = {}
     for s in sidecars:
@@ -334,7 +331,7 @@ def write_record(
         "results_dir": str(results),
         "config": " ".join(configfiles),
         "workflow_root": str(root),
-        **provenance(results, sidecars),
+        **provenance(results, sidecars, root),
         "machine": machine(sidecars),
         "partial": not summary.is_file(),
         "wall_time_per_stage": walls,
