@@ -205,8 +205,8 @@ def test_nan_stops_with_clear_message_and_keeps_last_good_checkpoint(data_path, 
     assert len(_log(tmp_path / "b")) == 1
 
 
-def test_cli(data_path, tmp_path, capsys):
-    out = tmp_path / "cli"
+def _cli_args(data_path, out) -> tuple[list[str], list[str]]:
+    """``cdprl train`` on the test dataset into ``out`` (experiment preset); a tiny network's --set list."""
     args = [
         "train",
         "--dataset",
@@ -217,16 +217,14 @@ def test_cli(data_path, tmp_path, capsys):
         str(out),
         "--no-progress",
     ]
-    sets = [
-        "--set",
-        "epochs=1",
-        "--set",
-        "hidden=32,32",
-        "--set",
-        "batch_size=64",
-        "--set",
-        "steps_per_epoch=5",
-    ]
+    sets = ["--set", "hidden=32,32", "--set", "batch_size=64", "--set", "steps_per_epoch=5"]
+    return args, sets
+
+
+def test_cli(data_path, tmp_path, capsys):
+    out = tmp_path / "cli"
+    args, sets = _cli_args(data_path, out)
+    sets += ["--set", "epochs=1"]
     assert cli_main([*args, *sets, "--set", "beta_convention=temperature"]) == 0
     assert load_policy(out).meta["config"]["beta_convention"] == "temperature"
     assert json.loads(capsys.readouterr().out)["steps"] == 5
@@ -242,26 +240,8 @@ def test_cli_provenance_sidecar_names_the_run(data_path, tmp_path, capsys):
     from cdprl.provenance import config_md5, sha256_file
 
     out, prov = tmp_path / "run", tmp_path / "run" / "policy.prov.json"
-    base = [
-        "train",
-        "--dataset",
-        str(data_path),
-        "--preset",
-        "experiment",
-        "--out",
-        str(out),
-        "--no-progress",
-    ]
-    sets = [
-        "--set",
-        "hidden=32,32",
-        "--set",
-        "batch_size=64",
-        "--set",
-        "steps_per_epoch=5",
-        "--set",
-        "seed=3",
-    ]
+    base, sets = _cli_args(data_path, out)
+    sets += ["--set", "seed=3"]
     assert cli_main([*base, *sets, "--set", "epochs=1", "--prov", str(prov)]) == 0
     rec = json.loads(prov.read_text())
     meta = load_policy(out).meta["config"]
