@@ -365,11 +365,11 @@ def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bo
     meta = {"config": config.to_dict(), "dataset": str(ds.path), "dataset_content_hash": ds.content_hash}
     start, rows, last_good = 0, [], None
     if resume == "if_compatible":
-        prev = _compatible_checkpoint(out, meta, config.epochs)
+        checked = _compatible_checkpoint(out, meta, config.epochs)
     else:
-        prev = _resumable_checkpoint(out, meta, config.epochs) if resume else None
-    if prev is not None:
-        rows = _resumed_log(prev, out)
+        checked = _resumable_checkpoint(out, meta, config.epochs) if resume else None
+    if checked is not None:
+        prev, rows = checked
         start = last_good = load_checkpoint(out, iql, gen, prev)["epoch"]
     bar_total = None
     t_run = time.perf_counter()
@@ -460,19 +460,24 @@ def _resumed_log(prev: dict[str, Any], out: Path) -> list[dict[str, Any]]:
     return rows
 
 
-def _resumable_checkpoint(out: Path, meta: dict[str, Any], epochs: int) -> dict[str, Any]:
-    """out/checkpoint.json's metadata if this run (``meta``, ``epochs``) can resume it; else CdprlError."""
+def _resumable_checkpoint(
+    out: Path, meta: dict[str, Any], epochs: int
+) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """out/checkpoint.json's metadata and its epochs' log rows if this run (``meta``, ``epochs``) can
+    resume it; else CdprlError."""
     prev = read_checkpoint_meta(out / "checkpoint.json")
     _check_resumable(prev, meta, out)
-    _resumed_log(prev, out)
+    rows = _resumed_log(prev, out)
     if int(prev.get("epoch", 0)) > epochs:
         raise CdprlError(f"{out}/checkpoint.json: already at epoch {prev.get('epoch')} > epochs = {epochs}")
-    return prev
+    return prev, rows
 
 
-def _compatible_checkpoint(out: Path, meta: dict[str, Any], epochs: int) -> dict[str, Any] | None:
-    """out/checkpoint.json's metadata if this run can resume it; otherwise None, and the checkpoint is
-    removed (with the tensor files and the log it belongs to) so the run starts afresh, saying why."""
+def _compatible_checkpoint(
+    out: Path, meta: dict[str, Any], epochs: int
+) -> tuple[dict[str, Any], list[dict[str, Any]]] | None:
+    """As :func:`_resumable_checkpoint` if this run can resume the checkpoint; otherwise None, and the
+    checkpoint is removed (with the tensor files and the log it belongs to) so the run starts afresh."""
     try:
         return _resumable_checkpoint(out, meta, epochs)
     except CdprlError as exc:
