@@ -5,6 +5,9 @@
 # Based on Deep Reinforcement Learning" — section numbers below refer to it.
 
 outdir: results                 # every output goes under here; ablations use results/ablations/NAME
+adopt_trainings: null           # a folder laid out as outdir (e.g. docs/results/paper/outputs, the record):
+                                # its trainings are copied, not retrained, where each is this very training
+                                # (same config, dataset, training code and torch; cdprl.adopt)
 
 robot: ipanema2_caspr           # simulation robot: config/robots/NAME.yaml (CASPR IPAnema 2, §3.5)
 lab_robot: ipanema2_lab         # experiment robot (WireX-measured IPAnema 2, 35 kg, its own reality gap) for §4

@@ -176,6 +176,21 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
+def config_change(
+    old: dict[str, Any], new: dict[str, Any], skip: tuple[str, ...] = ()
+) -> tuple[str, Any, Any] | None:
+    """The first IQLConfig field (not in ``skip``) whose value differs between two ``to_dict()`` records,
+    as (name, old, new); None when they agree (tuples and JSON lists compare equal)."""
+
+    def plain(v: Any) -> Any:
+        return list(v) if isinstance(v, list | tuple) else v
+
+    for f in dataclasses.fields(IQLConfig):
+        if f.name not in skip and plain(old.get(f.name)) != plain(new.get(f.name)):
+            return f.name, old.get(f.name), new.get(f.name)
+    return None
+
+
 def preset(name: str, **overrides: Any) -> IQLConfig:
     """IQLConfig of a named preset ("sim" or "experiment") with field overrides."""
     if name not in PRESETS:

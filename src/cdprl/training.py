@@ -31,7 +31,6 @@ import os
 import shutil
 import sys
 import time
-from dataclasses import fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -40,12 +39,21 @@ from safetensors.torch import load_file, save_file
 from torch import Tensor
 from tqdm import tqdm
 
+from cdprl.adopt import adopt_training, code_identity
 from cdprl.critics import save_critics
 from cdprl.dataset import Dataset, dataset_kinds, read_dataset
 from cdprl.errors import CdprlError
 from cdprl.features import ROBOT_FEATURES, arch_entries, derived_map, extend, feature_columns
 from cdprl.io import atomic_path, sha256_file, write_json_atomic, write_text_atomic
-from cdprl.iql import IQL, ActorGain, Batch, IQLConfig, resolve_reward_transform, training_device
+from cdprl.iql import (
+    IQL,
+    ActorGain,
+    Batch,
+    IQLConfig,
+    config_change,
+    resolve_reward_transform,
+    training_device,
+)
 from cdprl.policy import save_policy
 
 if TYPE_CHECKING:
@@ -285,8 +293,12 @@ def train(
     config: IQLConfig,
     progress: bool = True,
     resume: bool | str = False,
+    adopt: str | os.PathLike | None = None,
 ) -> dict[str, Any]:
     """Train IQL on a dataset file into ``out_dir``; returns a summary (last log row, paths).
+
+    ``adopt``: a policy folder of this very training (same config, dataset, training code and torch,
+    :mod:`cdprl.adopt`) to copy instead of training; another folder is refused on stderr and training runs.
 
     ``resume``: True continues from out_dir/checkpoint.json (same config except ``epochs``, same dataset;
     anything else is an error); ``"if_compatible"`` continues from it when it is this run's and otherwise
@@ -303,6 +315,16 @@ def train(
         raise CdprlError(f"{ckpt}: exists; resume it (--resume) or choose another output directory")
     ds = read_dataset(dataset_path)
     check_preset_kind(ds, config.preset)
+    if adopt is not None and adopt_training(adopt, out, config.to_dict(), ds.content_hash):
+        rows = list(csv.DictReader(io.StringIO((out / "log.csv").read_text())))
+        return {
+            "out_dir": str(out),
+            "epochs": config.epochs,
+            "steps": int(rows[-1]["steps"]) if rows else 0,
+            "resumed_epochs": 0,
+            "adopted_from": str(adopt),
+            "last": _last(rows),
+        }
     if training_device(config.device).type == "cuda":
         deterministic_cublas()
     else:
@@ -437,14 +459,18 @@ def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bo
             )
     _write_log(out / "log.csv", rows)  # also when the checkpoint was already at the last epoch
     _export(out, iql, data, ds, config)
-    last = {k: int(v) if k in ("epoch", "steps") else float(v) for k, v in (rows[-1] if rows else {}).items()}
     return {
         "out_dir": str(out),
         "epochs": config.epochs,
         "steps": iql.step,
         "resumed_epochs": start,
-        "last": last,
+        "last": _last(rows),
     }
+
+
+def _last(rows: list[dict[str, Any]]) -> dict[str, int | float]:
+    """The last log row as numbers (the summary's ``last``)."""
+    return {k: int(v) if k in ("epoch", "steps") else float(v) for k, v in (rows[-1] if rows else {}).items()}
 
 
 def _resumed_log(prev: dict[str, Any], out: Path) -> list[dict[str, Any]]:
@@ -491,13 +517,10 @@ def _compatible_checkpoint(
 def _check_resumable(prev: dict[str, Any], meta: dict[str, Any], out: Path) -> None:
     if prev.get("dataset_content_hash") != meta["dataset_content_hash"]:
         raise CdprlError(f"{out}/checkpoint.json: was trained on another dataset (content hash differs)")
-    old, new = prev.get("config", {}), meta["config"]
-    for f in fields(IQLConfig):
-        if f.name in ("epochs", "device"):  # a checkpoint is device-independent (CPU tensors)
-            continue
-        a, b = old.get(f.name), new[f.name]
-        if (list(a) if isinstance(a, list | tuple) else a) != (list(b) if isinstance(b, list | tuple) else b):
-            raise CdprlError(f"{out}/checkpoint.json: cannot resume with changed '{f.name}' ({a!r} -> {b!r})")
+    change = config_change(prev.get("config", {}), meta["config"], skip=("epochs", "device"))
+    if change is not None:  # a checkpoint is device-independent (CPU tensors)
+        name, a, b = change
+        raise CdprlError(f"{out}/checkpoint.json: cannot resume with changed '{name}' ({a!r} -> {b!r})")
 
 
 def _export(out: Path, iql: IQL, data: Data, ds: Dataset, config: IQLConfig) -> None:
@@ -525,6 +548,7 @@ def _export(out: Path, iql: IQL, data: Data, ds: Dataset, config: IQLConfig) -> 
             "training": {"scale": data.reward_scale, "shift": data.reward_shift},
         },
         "training": {"epochs": config.epochs, "steps": iql.step},
+        "code": code_identity(),
     }
     cols = torch.tensor(iql.actor_columns, dtype=torch.long)
     mean, std = iql.obs_mean.cpu(), iql.obs_std.cpu()

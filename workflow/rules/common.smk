@@ -151,6 +151,15 @@ def iql_sets(preset, seed):
     return _set_args(sets)
 
 
+def adopt_arg(folder):
+    """``--adopt DIR`` for the training whose output folder is ``folder`` (under OUT): the same folder under
+    config ``adopt_trainings``, when that is set (cdprl.adopt); else nothing."""
+    src = config.get("adopt_trainings")
+    if not src:
+        return ""
+    return "--adopt " + shlex.quote(os.path.join(src, os.path.relpath(folder, OUT)))
+
+
 def experiment_train_code():
     """Source files of the experiment policy's trainer (iql.experiment.learner)."""
     if config["iql"]["experiment"]["learner"] == "cdprl":
@@ -166,7 +175,8 @@ def experiment_train_args(seed):
     iql = config["iql"]
     learner = iql["experiment"]["learner"]
     if learner == "cdprl":
-        return f"train --preset experiment {iql_sets('experiment', seed)} --resume-if-compatible"
+        adopt = adopt_arg(f"{OUT}/lab/policies/experiment/seed{seed}")
+        return f"train --preset experiment {iql_sets('experiment', seed)} --resume-if-compatible {adopt}"
     from cdprl.d3rlpy_learners import settings_from_iql
 
     algo = learner.removeprefix("d3rlpy_")

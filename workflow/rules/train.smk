@@ -25,6 +25,7 @@ rule train_sim:
     params:
         sets=lambda wc: iql_sets("sim", int(wc.seed)),
         outdir=lambda wc, output: os.path.dirname(output.policy),
+        adopt=lambda wc, output: adopt_arg(os.path.dirname(output.policy)),
     shell:
         "cdprl train --dataset {input.dataset:q} --preset sim --out {params.outdir:q} {params.sets} "
-        "--resume-if-compatible --no-progress --prov {output.prov:q} > {log:q} 2>&1"
+        "--resume-if-compatible {params.adopt} --no-progress --prov {output.prov:q} > {log:q} 2>&1"

@@ -172,6 +172,15 @@ properties:
     type: string
     minLength: 1
     default: results
+  adopt_trainings:
+    source: "workflow"
+    description: >-
+      a folder laid out as outdir (a results tree, or a results record's outputs/) whose finished trainings
+      are copied instead of retrained when each is this very training: same config, dataset, training code
+      and torch (cdprl.adopt; anything else trains, saying why in the job's log)
+    type: [string, "null"]
+    minLength: 1
+    default: null
   robot: {$ref: "#/$defs/robot_name", default: ipanema2_caspr, description: simulation robot, source: "§3.5 (CASPR IPAnema 2)"}
   lab_robot: {$ref: "#/$defs/robot_name", default: ipanema2_lab, description: experiment robot, source: "§4 (the measured IPAnema 2)"}
   seeds:

@@ -1,7 +1,9 @@
 """``cdprl train --dataset FILE.h5 --preset {sim,experiment} --out DIR [--set KEY=VALUE ...] [--resume]``.
 
 ``--resume-if-compatible`` (instead of ``--resume``) continues only a checkpoint of this very run and
-otherwise starts afresh: what the workflow's jobs use, so a job ended mid-training resumes.
+otherwise starts afresh: what the workflow's jobs use, so a job ended mid-training resumes. ``--adopt DIR``
+copies DIR's policy when it is this very training (cdprl.adopt; the workflow's ``adopt_trainings``), and
+the provenance sidecar then says where it came from.
 
 ``--set`` takes any IQLConfig field; the value is parsed by the field's type (ints, floats, booleans
 ``true/false``, tuples as ``256,256``, optional values as ``none``). An unknown key is an error naming it.
@@ -18,6 +20,7 @@ import dataclasses
 import json
 import types
 import typing
+from pathlib import Path
 from typing import Any
 
 from cdprl.errors import CdprlError
@@ -45,6 +48,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="continue from OUT/checkpoint.json if it is this run's (config but epochs, dataset); "
         "otherwise remove it and start afresh (the workflow's jobs)",
+    )
+    p.add_argument(
+        "--adopt",
+        metavar="DIR",
+        help="copy DIR's policy instead of training if it is this very training (same config, dataset, "
+        "training code and torch; cdprl.adopt), else train and say why",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--prov", help="provenance sidecar (JSON) to write once the policy is exported")
@@ -115,6 +124,16 @@ def _resume(args: argparse.Namespace) -> bool | str:
     return "if_compatible" if args.resume_if_compatible else args.resume
 
 
+def adopted_provenance(source: Path) -> dict[str, Any]:
+    """Where an adopted policy came from: its folder, and the commit and training time its own provenance
+    sidecar (``policy.prov.json`` beside it, when there is one) records."""
+    rec: dict[str, Any] = {}
+    if (source / "policy.prov.json").is_file():
+        rec = json.loads((source / "policy.prov.json").read_text())
+    keys = ("git_commit", "git_dirty", "wall_time_s")
+    return {"from": str(source), **{k: rec[k] for k in keys if k in rec}, "extra": rec.get("extra", {})}
+
+
 def main(args: argparse.Namespace) -> int:
     from cdprl.commands.common import check_outputs
     from cdprl.training import train  # torch import only when the command runs
@@ -123,11 +142,15 @@ def main(args: argparse.Namespace) -> int:
     check_reward_settings(args.preset, overrides)
     cfg = preset(args.preset, **overrides)
     check_outputs(folders=[args.out], files=[args.prov])
-    summary = train(args.dataset, args.out, cfg, progress=not args.no_progress, resume=_resume(args))
+    summary = train(
+        args.dataset, args.out, cfg, progress=not args.no_progress, resume=_resume(args), adopt=args.adopt
+    )
     if args.prov:
         from cdprl.provenance import write_sidecar
 
         extra = {"preset": args.preset, "learner": "cdprl", "epochs_resumed": summary["resumed_epochs"]}
+        if "adopted_from" in summary:
+            extra["adopted"] = adopted_provenance(Path(summary["adopted_from"]))
         write_sidecar(args.prov, "train", cfg.to_dict(), inputs=[args.dataset], seed=cfg.seed, extra=extra)
     print(json.dumps(summary["last"], sort_keys=False))
     return 0
