@@ -230,6 +230,34 @@ def test_earlier_attempts_of_a_resumed_training_are_counted(tmp_path):
         earlier_attempts_s(log)
 
 
+def test_a_finished_training_is_recorded_whole_and_an_adopted_one_counts_its_training(tmp_path):
+    """A finished training's folder (weights, sidecar, log, provenance) goes into the record, so a new
+    checkout can adopt it (cdprl.adopt); an adopted policy's stage time counts the training it came from."""
+    res, out = tmp_path / "results", tmp_path / "record"
+    _tree(res)
+    (res / "summary.md").unlink()
+    made = [res / "sim" / "shards" / f"linear_{i}.h5" for i in range(4)] + [res / "sim/datasets/linear.h5"]
+    run = res / "sim" / "policies" / "linear" / "seed0"
+    made += [run / n for n in ("policy.safetensors", "policy.json", "log.csv")]
+    for i, p in enumerate(made):  # each newer than its inputs, as the workflow made them
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_bytes(b"weights" if p.suffix == ".safetensors" else b"epoch,elapsed_s\n1,30.0\n")
+        os.utime(p, (2e9 + i, 2e9 + i))
+    adopted = {"from": "elsewhere/sim/policies/linear/seed0", "wall_time_s": 3600.0}
+    write_sidecar(run / "policy.prov.json", "train", {}, extra={"adopted": adopted})
+    os.utime(run / "policy.prov.json", (2e9 + 99, 2e9 + 99))
+    r = _cdprl("record", "--from", str(res), "--to", str(out), "--partial")
+    assert r.returncode == 0, r.stderr
+    rec = json.loads((out / "record.json").read_text())
+    kept = {f for f in rec["files"] if f.startswith("outputs/sim/policies/")}
+    names = ("policy.safetensors", "policy.json", "log.csv", "policy.prov.json")
+    assert kept == {f"outputs/sim/policies/linear/seed0/{n}" for n in names}
+    assert (out / "outputs/sim/policies/linear/seed0/policy.safetensors").read_bytes() == b"weights"
+    assert not any("shards" in f or f.endswith(".h5") for f in rec["files"])
+    train = rec["wall_time_per_stage"]["train"]
+    assert train["adopted_jobs"] == 1 and train["wall_s"] == pytest.approx(100.0 + 3600.0)
+
+
 def test_record_refuses_without_summary(tmp_path):
     r = _cdprl("record", "--from", str(tmp_path), "--to", str(tmp_path / "rec"))
     assert r.returncode == 1

@@ -17,7 +17,9 @@
   up to date, not those of the checkout the command runs from);
 * ``outputs/``: the finished outputs' small text files (``*.csv``, ``*.json``, ``*.md`` of at most
   ``MAX_OUTPUT_BYTES``; not provenance sidecars), paths as under ``results/``, so a partial record holds
-  each finished job's numbers (the evaluations' metrics, the lab match report).
+  each finished job's numbers (the evaluations' metrics, the lab match report); and each finished
+  training's folder whole (weights, sidecar, log, provenance), so ``adopt_trainings: DIR/outputs`` lets a
+  new checkout adopt them instead of training for hours (:mod:`cdprl.adopt`).
 
 The command is the record's only writer: ``record.json`` lists every file written, and the files an
 earlier record in ``to`` listed that this one does not write are removed.
@@ -43,6 +45,9 @@ from cdprl.io import atomic_path, write_json_atomic, write_text_atomic
 
 MAX_WIDTH_PX = 1200
 MAX_OUTPUT_BYTES = 256 * 1024
+MAX_POLICY_BYTES = 2 * 1024 * 1024  # a paper policy (2 x 256 ReLU actor) is about 0.3 MB
+# a training's outputs, kept whole (POLICIES/NAME/seedN/...) so a later run can adopt them
+TRAINING_FILES = ("policy.safetensors", "policy.json", "log.csv", "policy.prov.json")
 FORMAT = "cdprl-record-1"
 
 
@@ -159,10 +164,27 @@ def earlier_attempts_s(log: Path) -> float:
     return sum(a for a, b in itertools.pairwise(elapsed) if b < a)
 
 
+def adopted_training_s(log: Path) -> float | None:
+    """The last attempt's time [s] of the training an adopted policy came from (its provenance's
+    ``extra.adopted.wall_time_s``, else the log's last ``elapsed_s``), which the adopting job's benchmark
+    (seconds of copying) does not count; None for a policy trained by its own job. Earlier attempts are
+    in the copied log (:func:`earlier_attempts_s`)."""
+    prov = log.parent / "policy.prov.json"
+    adopted = json.loads(prov.read_text()).get("extra", {}).get("adopted") if prov.is_file() else None
+    if not adopted:
+        return None
+    if "wall_time_s" in adopted:
+        return float(adopted["wall_time_s"])
+    with log.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    return float(rows[-1]["elapsed_s"]) if rows else 0.0
+
+
 def stage_wall_times(results: Path, done: Sequence[str] = ()) -> dict[str, dict[str, float | int]]:
     """Per stage (the folder under ``results/benchmarks``): jobs, summed wall ``s`` and ``cpu_time``; the
     train stage adds the earlier attempts of its resumed trainings (the finished ones, ``done``: output
-    paths under ``results``) as ``earlier_attempts_s`` to its wall time."""
+    paths under ``results``) as ``earlier_attempts_s``, and the trainings its adopted policies came from as
+    ``adopted_training_s`` (:func:`adopted_training_s`), to its wall time."""
     out: dict[str, dict[str, float | int]] = {}
     root = results / "benchmarks"
     for p in sorted(root.rglob("*.tsv")) if root.is_dir() else []:
@@ -181,11 +203,16 @@ def stage_wall_times(results: Path, done: Sequence[str] = ()) -> dict[str, dict[
         st["jobs"] += 1
     logs = [results / rel for rel in done if Path(rel).name == "log.csv" and "policies" in Path(rel).parts]
     extra = {p: earlier_attempts_s(p) for p in logs}
-    if any(extra.values()):
+    adopted = [t for t in (adopted_training_s(p) for p in logs) if t is not None]
+    if any(extra.values()) or adopted:
         st = out.setdefault("train", {"jobs": 0, "wall_s": 0.0, "cpu_time_s": 0.0})
+    if any(extra.values()):
         st["earlier_attempts_s"] = sum(extra.values())
         st["resumed_jobs"] = sum(v > 0 for v in extra.values())
         st["wall_s"] += st["earlier_attempts_s"]
+    if adopted:
+        st["adopted_jobs"], st["adopted_training_s"] = len(adopted), sum(adopted)
+        st["wall_s"] += st["adopted_training_s"]
     return {k: {**v, "wall_h": v["wall_s"] / 3600} for k, v in out.items()}
 
 
@@ -234,15 +261,22 @@ def stage_status(results: Path, root: Path, configfiles: list[str]) -> dict[str,
 
 def small_outputs(results: Path, status: dict[str, Any]) -> list[str]:
     """The finished outputs worth committing beside summary.md and tables/: text (csv, json, md) of at most
-    ``MAX_OUTPUT_BYTES``, provenance sidecars excluded (their content is in record.json)."""
+    ``MAX_OUTPUT_BYTES``, provenance sidecars excluded (their content is in record.json), and each finished
+    training's whole policy folder (:data:`TRAINING_FILES`, weights of at most ``MAX_POLICY_BYTES``), which a
+    later run adopts instead of training again (``adopt_trainings``, :mod:`cdprl.adopt`)."""
     out = []
     for rel in (r for rels in status["_done_outputs"].values() for r in rels):
         if rel == "summary.md" or rel.startswith("tables/"):
             continue  # copied as the record's own summary.md and tables/
         p = results / rel
-        small = p.is_file() and p.stat().st_size <= MAX_OUTPUT_BYTES
-        if small and p.suffix in (".csv", ".json", ".md") and not p.name.endswith(".prov.json"):
-            out.append(rel)
+        if not p.is_file():
+            continue
+        if p.name in TRAINING_FILES and p.parent.parent.parent.name == "policies":
+            if p.stat().st_size <= MAX_POLICY_BYTES:
+                out.append(rel)
+        elif p.stat().st_size <= MAX_OUTPUT_BYTES and p.suffix in (".csv", ".json", ".md"):
+            if not p.name.endswith(".prov.json"):
+                out.append(rel)
     return sorted(out)
 
 
