@@ -15,6 +15,10 @@ DESIGN_OUT ?= results/designs/gain_constant
 DESIGN_RUN = --configfile $(CONFIG) $(DESIGN) config/study_lab_only.yaml
 # `make record PARTIAL=--partial` records a run done by stage targets (docs/results/paper/)
 PARTIAL ?=
+# `make reproduce ADOPT=docs/results/paper/outputs ADOPT_DESIGN=docs/results/paper/designs/gain_constant/outputs`:
+# each training copies the record's policy where it is this very training (cdprl.adopt), else trains
+ADOPT ?=
+ADOPT_DESIGN ?=
 
 .PHONY: env reproduce record quick ci-run test lint format bench bless clean
 
@@ -29,8 +33,9 @@ $(STAMP): envs/requirements.txt pyproject.toml setup.py src/cdprl/drives.pyx
 	touch $(STAMP)
 
 reproduce: env
-	$(BIN)/snakemake --cores $(CORES) --configfile $(CONFIG)
-	$(BIN)/snakemake --cores $(CORES) $(DESIGN_RUN) -- $(DESIGN_OUT)/tables/lab_table.csv \
+	$(BIN)/snakemake --cores $(CORES) --configfile $(CONFIG) $(if $(ADOPT),--config adopt_trainings=$(ADOPT))
+	$(BIN)/snakemake --cores $(CORES) $(DESIGN_RUN) $(if $(ADOPT_DESIGN),--config adopt_trainings=$(ADOPT_DESIGN)) \
+	  -- $(DESIGN_OUT)/tables/lab_table.csv \
 	  $(DESIGN_OUT)/tables/generalisation.csv
 	$(BIN)/snakemake --configfile $(CONFIG) --report results/report.html
 
