@@ -157,7 +157,7 @@ def adopt_arg(folder):
     src = config.get("adopt_trainings")
     if not src:
         return ""
-    return "--adopt " + shlex.quote(os.path.join(src, os.path.relpath(folder, OUT)))
+    return f"--adopt {shlex.quote(os.path.join(src, os.path.relpath(folder, OUT)))}"
 
 
 def experiment_train_code():
