@@ -59,13 +59,14 @@ def test_profile_base_is_merged_however_the_stack_is_given():
 def test_every_training_is_pointed_at_its_folder_in_the_adopted_tree():
     """adopt_trainings: each training job (simulation and experiment) gets --adopt at its own folder under
     the given tree, laid out as outdir; without the key, none does."""
-    plan = _planned_commands("--configfile", "config/ci.yaml", "--config", "adopt_trainings=rec/outputs")
+    args = ("--forceall", "--configfile", "config/ci.yaml")  # every job, whatever results/ holds
+    plan = _planned_commands(*args, "--config", "adopt_trainings=rec/outputs")
     trains = [c for c in plan if "cdprl train " in c]
     assert len(trains) >= 4 and any("lab/policies/experiment" in c for c in trains)
     for c in trains:
         out = re.search(r"--out (\S+)", c).group(1)
         assert f"--adopt rec/outputs/{Path(out).relative_to('results/ci')} " in c, c
-    assert not any("--adopt" in c for c in _planned_commands("--configfile", "config/ci.yaml"))
+    assert not any("--adopt" in c for c in _planned_commands(*args))
 
 
 def test_dry_run_rejects_duplicate_key_in_a_base(tmp_path):
