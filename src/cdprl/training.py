@@ -317,14 +317,8 @@ def train(
     check_preset_kind(ds, config.preset)
     if adopt is not None and adopt_training(adopt, out, config.to_dict(), ds.content_hash):
         rows = list(csv.DictReader(io.StringIO((out / "log.csv").read_text())))
-        return {
-            "out_dir": str(out),
-            "epochs": config.epochs,
-            "steps": int(rows[-1]["steps"]) if rows else 0,
-            "resumed_epochs": 0,
-            "adopted_from": str(adopt),
-            "last": _last(rows),
-        }
+        steps = int(rows[-1]["steps"]) if rows else 0
+        return {**_summary(out, config, steps, 0, rows), "adopted_from": str(adopt)}
     if training_device(config.device).type == "cuda":
         deterministic_cublas()
     else:
@@ -459,18 +453,21 @@ def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bo
             )
     _write_log(out / "log.csv", rows)  # also when the checkpoint was already at the last epoch
     _export(out, iql, data, ds, config)
+    return _summary(out, config, iql.step, start, rows)
+
+
+def _summary(
+    out: Path, config: IQLConfig, steps: int, resumed: int, rows: list[dict[str, Any]]
+) -> dict[str, Any]:
+    """What :func:`train` returns: paths, sizes, epochs taken over from a checkpoint, the last log row."""
+    last = {k: int(v) if k in ("epoch", "steps") else float(v) for k, v in (rows[-1] if rows else {}).items()}
     return {
         "out_dir": str(out),
         "epochs": config.epochs,
-        "steps": iql.step,
-        "resumed_epochs": start,
-        "last": _last(rows),
+        "steps": steps,
+        "resumed_epochs": resumed,
+        "last": last,
     }
-
-
-def _last(rows: list[dict[str, Any]]) -> dict[str, int | float]:
-    """The last log row as numbers (the summary's ``last``)."""
-    return {k: int(v) if k in ("epoch", "steps") else float(v) for k, v in (rows[-1] if rows else {}).items()}
 
 
 def _resumed_log(prev: dict[str, Any], out: Path) -> list[dict[str, Any]]:
