@@ -354,4 +354,6 @@ def test_cli_adoption_names_where_the_policy_came_from(data_path, tmp_path, caps
     adopted = json.loads(prov.read_text())["extra"]["adopted"]
     assert adopted["from"] == str(tmp_path / "src") and adopted["wall_time_s"] == origin["wall_time_s"]
     assert adopted.get("git_commit") == origin.get("git_commit")
-    capsys.readouterr()
+    (tmp_path / "src/policy.prov.json").write_text('{"rule": "tra')  # truncated
+    assert cli_main([*base, *sets, "--adopt", str(tmp_path / "src"), "--prov", str(prov)]) == 1
+    assert "policy.prov.json: unreadable provenance sidecar" in capsys.readouterr().err

@@ -128,8 +128,12 @@ def adopted_provenance(source: Path) -> dict[str, Any]:
     """Where an adopted policy came from: its folder, and the commit and training time its own provenance
     sidecar (``policy.prov.json`` beside it, when there is one) records."""
     rec: dict[str, Any] = {}
-    if (source / "policy.prov.json").is_file():
-        rec = json.loads((source / "policy.prov.json").read_text())
+    path = source / "policy.prov.json"
+    if path.is_file():
+        try:
+            rec = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise CdprlError(f"{path}: unreadable provenance sidecar of the adopted policy ({exc})") from None
     keys = ("git_commit", "git_dirty", "wall_time_s")
     return {"from": str(source), **{k: rec[k] for k in keys if k in rec}, "extra": rec.get("extra", {})}
 
