@@ -316,7 +316,7 @@ def train(
     ds = read_dataset(dataset_path)
     check_preset_kind(ds, config.preset)
     if adopt is not None and adopt_training(adopt, out, config.to_dict(), ds.content_hash):
-        rows = list(csv.DictReader(io.StringIO((out / "log.csv").read_text())))
+        rows = _read_log(out / "log.csv", config.epochs)
         steps = int(rows[-1]["steps"]) if rows else 0
         return {**_summary(out, config, steps, 0, rows), "adopted_from": str(adopt)}
     if training_device(config.device).type == "cuda":
