@@ -46,8 +46,6 @@ from cdprl.io import atomic_path, write_json_atomic, write_text_atomic
 MAX_WIDTH_PX = 1200
 MAX_OUTPUT_BYTES = 256 * 1024
 MAX_POLICY_BYTES = 2 * 1024 * 1024  # a paper policy (2 x 256 ReLU actor) is about 0.3 MB
-# a training's outputs, kept whole (POLICIES/NAME/seedN/...) so a later run can adopt them
-TRAINING_FILES = ("policy.safetensors", "policy.json", "log.csv", "policy.prov.json")
 FORMAT = "cdprl-record-1"
 
 
@@ -261,21 +259,24 @@ def stage_status(results: Path, root: Path, configfiles: list[str]) -> dict[str,
 
 def small_outputs(results: Path, status: dict[str, Any]) -> list[str]:
     """The finished outputs worth committing beside summary.md and tables/: text (csv, json, md) of at most
-    ``MAX_OUTPUT_BYTES``, provenance sidecars excluded (their content is in record.json), and each finished
-    training's whole policy folder (:data:`TRAINING_FILES`, weights of at most ``MAX_POLICY_BYTES``), which a
-    later run adopts instead of training again (``adopt_trainings``, :mod:`cdprl.adopt`)."""
+    ``MAX_OUTPUT_BYTES``, provenance sidecars excluded (their content is in record.json), and every output
+    of the train stage (each finished training's policy folder whole, weights of at most
+    ``MAX_POLICY_BYTES``), which a later run adopts instead of training again (``adopt_trainings``,
+    :mod:`cdprl.adopt`)."""
     out = []
-    for rel in (r for rels in status["_done_outputs"].values() for r in rels):
-        if rel == "summary.md" or rel.startswith("tables/"):
-            continue  # copied as the record's own summary.md and tables/
-        p = results / rel
-        if not p.is_file():
-            continue
-        if p.name in TRAINING_FILES and p.parent.parent.parent.name == "policies":
-            if p.stat().st_size <= MAX_POLICY_BYTES:
-                out.append(rel)
-        elif p.stat().st_size <= MAX_OUTPUT_BYTES and p.suffix in (".csv", ".json", ".md"):
-            if not p.name.endswith(".prov.json"):
+    for stage, rels in status["_done_outputs"].items():
+        for rel in rels:
+            if rel == "summary.md" or rel.startswith("tables/"):
+                continue  # copied as the record's own summary.md and tables/
+            p = results / rel
+            if not p.is_file():
+                continue
+            if stage == "train":
+                keep = p.stat().st_size <= MAX_POLICY_BYTES
+            else:
+                text = p.suffix in (".csv", ".json", ".md") and not p.name.endswith(".prov.json")
+                keep = text and p.stat().st_size <= MAX_OUTPUT_BYTES
+            if keep:
                 out.append(rel)
     return sorted(out)
 
