@@ -4,12 +4,12 @@ training it again (``cdprl train --adopt DIR``, the workflow's ``adopt_trainings
 A training's bits are decided by its config, its dataset, its code and torch (:mod:`cdprl.training`:
 same seed, data and thread count, same bits). A policy folder exported by :func:`cdprl.training.train`
 records all four in ``policy.json``: ``config``, ``dataset.content_hash`` and ``code``
-(:func:`code_identity`).
-A folder is adopted only when all four equal this run's; then its files are copied, and retraining would
-have given the same bits on the same kind of CPU (other CPUs may round differently: the adopted policy is
-then the recording machine's result of the same run). Anything else is not adopted, with the first
-difference on stderr, and the run trains as usual. The committed results record (``docs/results/``) keeps
-its trainings' folders, so a new checkout reruns the evaluations and figures without the hours of IQL.
+(:func:`code_identity`). A folder is adopted only when all four equal this run's; then its files are
+copied, and retraining would have given the same bits on the same kind of CPU (on a CPU that rounds
+differently the adopted policy is the recording machine's result of the same run). Anything else is not
+adopted, with the first difference on stderr, and the run trains as usual. The committed results record
+(``docs/results/``) keeps its trainings' folders, so a new checkout reruns the evaluations and figures
+without the hours of IQL.
 """
 
 from __future__ import annotations
@@ -72,6 +72,8 @@ def adopt_training(source: str | Path, out: Path, config: dict[str, Any], conten
     """Copy the policy folder ``source`` into ``out`` if it is this run's training (:func:`adoption_refusal`);
     otherwise say why on stderr and return False (the caller trains). Each file is written atomically."""
     source = Path(source)
+    if source.resolve() == out.resolve():
+        raise CdprlError(f"--adopt {source}: is the output folder itself")
     if not source.is_dir():
         print(f"cdprl train: nothing to adopt at {source} (no such folder); training", file=sys.stderr)
         return False
@@ -79,8 +81,6 @@ def adopt_training(source: str | Path, out: Path, config: dict[str, Any], conten
     if reason is not None:
         print(f"cdprl train: not adopted: {reason}; training", file=sys.stderr)
         return False
-    if source.resolve() == out.resolve():
-        raise CdprlError(f"--adopt {source}: is the output folder itself")
     out.mkdir(parents=True, exist_ok=True)
     for name in (*REQUIRED, *(n for n in OPTIONAL if (source / n).is_file())):
         with atomic_path(out / name) as tmp:
