@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -278,3 +279,48 @@ def test_committed_record_files_exist_and_commit_is_an_ancestor():
             ["git", "-C", str(ROOT), "merge-base", "--is-ancestor", commit, "HEAD"], check=False
         )
         assert r.returncode == 0, f"{commit} is not an ancestor of HEAD"
+
+
+def test_an_unfinished_training_is_carried_and_a_later_record_only_gains(tmp_path):
+    """A training under way is packed into the record (cdprl.carry) with every file's sha256; a later
+    record of a run that has not reached it keeps it, one of a run further along replaces it; a kept file
+    changed since it was recorded is an error."""
+    from cdprl.carry import PACKED
+    from cdprl.dataset import synthetic_dataset, write_dataset
+    from cdprl.io import sha256_file
+    from cdprl.iql import preset
+    from cdprl.training import train
+
+    res, out = tmp_path / "results", tmp_path / "record"
+    _tree(res)
+    (res / "summary.md").unlink()
+    data = tmp_path / "d.h5"
+    write_dataset(data, *synthetic_dataset(n_episodes=3, steps=20))
+    run = res / "sim" / "policies" / "linear" / "seed0"
+    tiny = dict(hidden=(16, 16), batch_size=32, steps_per_epoch=5, eval_batch_size=64)
+    train(data, run, preset("sim", **tiny, epochs=2), progress=False)
+    for name in ("policy.safetensors", "policy.json"):
+        (run / name).unlink()  # under way: no policy yet
+    assert _cdprl("record", "--from", str(res), "--to", str(out), "--partial").returncode == 0
+    rec = json.loads((out / "record.json").read_text())
+    folder = "sim/policies/linear/seed0"
+    assert rec["trainings"]["carried"][folder]["epoch"] == 2
+    assert {f"outputs/{folder}/checkpoint.json", f"outputs/{folder}/{PACKED}"} <= set(rec["files"])
+    assert all(rec["sha256"][f] == sha256_file(out / f) for f in rec["files"])
+    assert "| sim/policies/linear/seed0 | 2 / 2 |" in (out / "summary.md").read_text()
+    shutil.rmtree(run)  # a new clone: the run has not reached the training yet
+    assert _cdprl("record", "--from", str(res), "--to", str(out), "--partial").returncode == 0
+    rec = json.loads((out / "record.json").read_text())
+    assert rec["trainings"]["carried"][folder]["epoch"] == 2 and rec["trainings"]["kept_from_earlier_record"]
+    assert (out / f"outputs/{folder}/{PACKED}").is_file()
+    train(data, run, preset("sim", **tiny, epochs=3), progress=False)
+    (run / "policy.safetensors").unlink()
+    assert _cdprl("record", "--from", str(res), "--to", str(out), "--partial").returncode == 0
+    rec = json.loads((out / "record.json").read_text())
+    assert (
+        rec["trainings"]["carried"][folder]["epoch"] == 3 and not rec["trainings"]["kept_from_earlier_record"]
+    )
+    shutil.rmtree(run)
+    (out / f"outputs/{folder}/checkpoint.json").write_text("{}")
+    r = _cdprl("record", "--from", str(res), "--to", str(out), "--partial")
+    assert r.returncode == 1 and "changed since the earlier record" in r.stderr

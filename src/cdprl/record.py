@@ -40,13 +40,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from cdprl.carry import PACKED, pack
 from cdprl.errors import CdprlError
-from cdprl.io import atomic_path, write_json_atomic, write_text_atomic
+from cdprl.io import atomic_path, sha256_file, write_json_atomic, write_text_atomic
 
 MAX_WIDTH_PX = 1200
 MAX_OUTPUT_BYTES = 256 * 1024
 MAX_POLICY_BYTES = 2 * 1024 * 1024  # a paper policy (2 x 256 ReLU actor) is about 0.3 MB
-FORMAT = "cdprl-record-1"
+FORMAT = "cdprl-record-2"  # 2: sha256 of every file, carried checkpoints
 
 
 def _stage(rule: str) -> str:
@@ -281,7 +282,85 @@ def small_outputs(results: Path, status: dict[str, Any]) -> list[str]:
     return sorted(out)
 
 
-def status_page(status: dict[str, Any], walls: dict[str, dict[str, float | int]]) -> str:
+def finished_folders(status: dict[str, Any]) -> list[str]:
+    """The training folders (relative to the results) whose policy is a done output of the train stage."""
+    rels = status["_done_outputs"].get("train", [])
+    return sorted(Path(p).parent.as_posix() for p in rels if Path(p).name == "policy.safetensors")
+
+
+def read_earlier(to: Path) -> dict[str, Any]:
+    """The record.json already in ``to`` ({} when there is none)."""
+    old = to / "record.json"
+    if not old.is_file():
+        return {}
+    try:
+        rec = json.loads(old.read_text())
+    except (OSError, json.JSONDecodeError):
+        raise CdprlError(f"{old}: unreadable earlier record") from None
+    if not isinstance(rec, dict):
+        raise CdprlError(f"{old}: unreadable earlier record (not an object)")
+    return rec
+
+
+def _epoch(ckpt: Path) -> int:
+    try:
+        return int(json.loads(ckpt.read_text())["epoch"])
+    except (OSError, KeyError, TypeError, ValueError):
+        return -1
+
+
+def kept_trainings(results: Path, to: Path, earlier: dict[str, Any], done: list[str]) -> dict[str, Any]:
+    """The earlier record's trainings that this run has not caught up with, kept as they are: a finished
+    one this run has not finished, a carried one this run holds no checkpoint of at least its epoch. So a
+    record only ever gains trainings and epochs, whichever jobs a run reached before it was recorded.
+    Each kept file must still have the sha256 the earlier record lists. Returns the kept folders
+    (``finished``, ``carried`` with their epochs) and the kept files' hashes (``sha256``)."""
+    old = earlier.get("trainings") or {}
+    hashes, files = earlier.get("sha256") or {}, earlier.get("files", [])
+    kept: dict[str, Any] = {"finished": [], "carried": {}, "sha256": {}}
+    for folder in old.get("finished", []):
+        if folder not in done:
+            kept["finished"].append(folder)
+            kept["sha256"].update({f: hashes.get(f) for f in files if f.startswith(f"outputs/{folder}/")})
+    for folder, info in (old.get("carried") or {}).items():
+        if folder not in done and _epoch(results / folder / "checkpoint.json") < int(info["epoch"]):
+            kept["carried"][folder] = info
+            kept["sha256"].update(
+                {
+                    f"outputs/{folder}/{n}": hashes.get(f"outputs/{folder}/{n}")
+                    for n in ("checkpoint.json", PACKED)
+                }
+            )
+    for rel, digest in kept["sha256"].items():
+        if not (to / rel).is_file() or digest is None or sha256_file(to / rel) != digest:
+            raise CdprlError(f"{to / rel}: missing or changed since the earlier record listed its sha256")
+    return kept
+
+
+def carry_trainings(
+    results: Path, dest: Path, status: dict[str, Any], skip: set[str] = frozenset()
+) -> dict[str, dict[str, int]]:
+    """Pack the checkpoint of every training under ``results`` that has not finished (its policy is not a
+    done output) into the same folder under ``dest`` (:func:`cdprl.carry.pack`), but the folders ``skip``;
+    returns, by folder relative to ``results``, its epoch, epochs and packed size [bytes]. A running
+    training is packed at its last finished epoch."""
+    import torch
+
+    done = set(finished_folders(status)) | set(skip)
+    out: dict[str, dict[str, int]] = {}
+    for ckpt in sorted(results.rglob("checkpoint.json")):
+        rel = ckpt.parent.relative_to(results).as_posix()
+        if rel in done:
+            continue  # finished (its policy folder is recorded whole), or further along in the record
+        meta = pack(ckpt.parent, dest / rel, torch_version=torch.__version__)
+        epochs = int(meta.get("config", {}).get("epochs", 0))
+        out[rel] = {"epoch": int(meta["epoch"]), "epochs": epochs, "packed_bytes": meta["packed"]["bytes"]}
+    return out
+
+
+def status_page(
+    status: dict[str, Any], walls: dict[str, dict[str, float | int]], carried: dict[str, dict[str, int]]
+) -> str:
     """The summary of a partial record: no claim is decided until the tables stage has run."""
     lines = [
         "# Results record (partial)",
@@ -298,6 +377,10 @@ def status_page(status: dict[str, Any], walls: dict[str, dict[str, float | int]]
         lines.append(f"| {st} | {rule} | {n['done']} / {n['outputs']} | {wall:.2f} |")
     complete = ", ".join(status["stages_complete"]) or "none"
     lines += ["", f"Stages complete: {complete}. The finished outputs' small tables are under `outputs/`."]
+    if carried:
+        lines += ["", "Unfinished trainings carried in this record (a later run resumes them):", ""]
+        lines += ["| training | epoch |", "|---|---|"]
+        lines += [f"| {rel} | {c['epoch']} / {c['epochs']} |" for rel, c in carried.items()]
     return "\n".join(lines) + "\n"
 
 
@@ -341,13 +424,17 @@ def write_record(
     walls = stage_wall_times(results, [p for v in status["_done_outputs"].values() for p in v])
     written: list[str] = []
     to.mkdir(parents=True, exist_ok=True)
-    page = summary.read_text() if summary.is_file() else status_page(status, walls)
-    write_text_atomic(to / "summary.md", page)
-    written.append("summary.md")
     for rel in small_outputs(results, status):
         with atomic_path(to / "outputs" / rel) as tmp:
             shutil.copyfile(results / rel, tmp)
         written.append(f"outputs/{rel}")
+    earlier = read_earlier(to)
+    kept = kept_trainings(results, to, earlier, finished_folders(status))
+    carried = carry_trainings(
+        results, to / "outputs", status, skip=set(kept["finished"]) | set(kept["carried"])
+    )
+    written += [f"outputs/{rel}/{name}" for rel in carried for name in ("checkpoint.json", PACKED)]
+    written += sorted(kept["sha256"])
     tables = results / "tables"
     for p in sorted(tables.rglob("*")) if tables.is_dir() else []:
         if p.is_file() and p.suffix in (".md", ".csv"):
@@ -361,6 +448,13 @@ def write_record(
         rel = Path("figures") / p.relative_to(figures)
         sizes[rel.as_posix()] = list(_png_small(p, to / rel, max_width))
         written.append(rel.as_posix())
+    page = (
+        summary.read_text()
+        if summary.is_file()
+        else status_page(status, walls, {**carried, **kept["carried"]})
+    )
+    write_text_atomic(to / "summary.md", page)
+    written.append("summary.md")
     rec = {
         "format": FORMAT,
         "results_dir": str(results),
@@ -372,16 +466,16 @@ def write_record(
         "wall_time_per_stage": walls,
         **{k: v for k, v in status.items() if not k.startswith("_")},
         "figure_sizes_px": sizes,
+        "trainings": {
+            "finished": sorted({*finished_folders(status), *kept["finished"]}),
+            "carried": dict(sorted({**carried, **kept["carried"]}.items())),
+            "kept_from_earlier_record": sorted({*kept["finished"], *kept["carried"]}),
+        },
         "files": sorted(written),
+        "sha256": {rel: kept["sha256"].get(rel) or sha256_file(to / rel) for rel in sorted(written)},
         "writer": "cdprl record --from RESULTS --to DIR (no hand edits)",
     }
-    old = to / "record.json"  # an earlier record's files that this one does not write (only those)
-    if old.is_file():
-        try:
-            stale = set(json.loads(old.read_text()).get("files", [])) - set(written)
-        except json.JSONDecodeError:
-            raise CdprlError(f"{old}: unreadable earlier record") from None
-        for rel in sorted(stale):
-            (to / rel).unlink(missing_ok=True)
-    write_json_atomic(to / "record.json", rec)
+    for rel in sorted(set(earlier.get("files", [])) - set(written)):  # an earlier record's, only those
+        (to / rel).unlink(missing_ok=True)
+    write_json_atomic(to / "record.json", rec)  # last: its hashes vouch for the files written before
     return rec
