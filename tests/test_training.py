@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -284,62 +283,6 @@ def test_constant_features_are_centred_not_amplified(tmp_path):
     assert data.obs_std[5].item() == 1.0
     std = np.asarray(arrays["observations"], dtype=np.float64).std(0, ddof=1)  # torch: unbiased
     np.testing.assert_allclose(data.obs_std[6].item(), std[6] + cfg.obs_norm_eps, rtol=1e-6)
-
-
-def test_adopting_this_training_gives_its_bits_and_another_trains(data_path, raw_path, tmp_path, capsys):
-    """--adopt: a folder of this very training (config, dataset, training code, torch) is copied, and the
-    copy equals what training again gives; a changed field, another dataset or other training code is
-    refused with the difference named, and the run trains (a fresh run's bits)."""
-    from cdprl import adopt
-
-    cfg = preset("sim", **TINY)
-    train(data_path, tmp_path / "src", cfg, progress=False)
-    summary = train(data_path, tmp_path / "copy", cfg, progress=False, adopt=tmp_path / "src")
-    assert summary["adopted_from"] == str(tmp_path / "src") and summary["last"]["epoch"] == 3
-    assert not (tmp_path / "copy/checkpoint.json").exists()  # nothing was trained
-    train(data_path, tmp_path / "again", cfg, progress=False)
-    assert _same(_weights(tmp_path / "copy"), _weights(tmp_path / "again"))
-    assert _log(tmp_path / "copy") == _log(tmp_path / "again")
-    assert "adopted" in capsys.readouterr().err
-
-    other = preset("sim", **{**TINY, "beta": 3.0})
-    summary = train(data_path, tmp_path / "beta", other, progress=False, adopt=tmp_path / "src")
-    assert "adopted_from" not in summary and "another 'beta' (5.0, this run 3.0)" in capsys.readouterr().err
-    train(data_path, tmp_path / "fresh", other, progress=False)
-    assert _same(_weights(tmp_path / "beta"), _weights(tmp_path / "fresh"))
-    assert "adopted_from" not in train(
-        raw_path, tmp_path / "raw", cfg, progress=False, adopt=tmp_path / "src"
-    )
-    assert "another dataset" in capsys.readouterr().err
-
-    code = {**adopt.code_identity(), "train_sha256": "0" * 64}
-    content = read_dataset(data_path).content_hash
-    assert adopt.adoption_refusal(tmp_path / "src", cfg.to_dict(), content) is None
-    meta = json.loads((tmp_path / "src/policy.json").read_text())
-    (tmp_path / "src/policy.json").write_text(json.dumps({**meta, "code": code}))
-    why = adopt.adoption_refusal(tmp_path / "src", cfg.to_dict(), content)
-    assert why is not None and "other training code" in why
-    (tmp_path / "src/log.csv").unlink()
-    assert "no log.csv" in adopt.adoption_refusal(tmp_path / "src", cfg.to_dict(), "")
-
-
-def test_the_code_fingerprint_follows_the_training_sources(tmp_path):
-    """codedeps.fingerprint: the same sources give the same digest wherever they lie; an edit to a module
-    in the closure changes it, a module outside it does not."""
-    import shutil
-
-    from cdprl.adopt import TRAIN_CODE
-    from cdprl.codedeps import fingerprint
-
-    src = Path(__file__).resolve().parents[1] / "src"
-    copy = tmp_path / "src"
-    shutil.copytree(src / "cdprl", copy / "cdprl", ignore=shutil.ignore_patterns("*.so", "__pycache__"))
-    assert fingerprint(copy, TRAIN_CODE) == fingerprint(src, TRAIN_CODE)
-    (copy / "cdprl/record.py").write_text("# outside the training's closure\n")
-    assert fingerprint(copy, TRAIN_CODE) == fingerprint(src, TRAIN_CODE)
-    with (copy / "cdprl/iql.py").open("a") as f:
-        f.write("\n# an edit\n")
-    assert fingerprint(copy, TRAIN_CODE) != fingerprint(src, TRAIN_CODE)
 
 
 def test_cli_adoption_names_where_the_policy_came_from(data_path, tmp_path, capsys):

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from cdprl.errors import CdprlError
 
-__all__ = ["closure", "fingerprint", "module_file"]
+__all__ = ["closure", "module_file"]
 
 PACKAGE = "cdprl"
 
@@ -118,16 +118,3 @@ def closure(src: str | Path, entries: list[str]) -> list[str]:
         if path.suffix != ".pyx":
             todo += sorted(_imports_of([_parse(path)], name, path.name == "__init__.py"))
     return sorted(str(p) for p in files)
-
-
-def fingerprint(src: str | Path, entries: list[str]) -> str:
-    """sha256 over the entries' :func:`closure` (each file's path relative to ``src`` and its bytes): equal
-    fingerprints mean the same code, wherever the package lies."""
-    import hashlib
-
-    src = Path(src)
-    h = hashlib.sha256()
-    for f in closure(src, entries):
-        h.update(Path(f).relative_to(src).as_posix().encode() + b"\0")
-        h.update(Path(f).read_bytes() + b"\0")
-    return h.hexdigest()

@@ -39,7 +39,6 @@ from safetensors.torch import load_file, save_file
 from torch import Tensor
 from tqdm import tqdm
 
-from cdprl.adopt import adopt_training, code_identity
 from cdprl.critics import save_critics
 from cdprl.dataset import Dataset, dataset_kinds, read_dataset
 from cdprl.errors import CdprlError
@@ -246,7 +245,7 @@ def load_checkpoint(
     return meta
 
 
-def _read_log(path: Path, n_rows: int) -> list[dict[str, str]]:
+def read_log(path: Path, n_rows: int) -> list[dict[str, str]]:
     if not path.is_file():
         return []
     with open(path, newline="") as f:
@@ -293,19 +292,29 @@ def train(
     config: IQLConfig,
     progress: bool = True,
     resume: bool | str = False,
-    adopt: str | os.PathLike | None = None,
 ) -> dict[str, Any]:
     """Train IQL on a dataset file into ``out_dir``; returns a summary (last log row, paths).
-
-    ``adopt``: a policy folder of this very training (same config, dataset, training code and torch,
-    :mod:`cdprl.adopt`) to copy instead of training; another folder is refused on stderr and training runs.
 
     ``resume``: True continues from out_dir/checkpoint.json (same config except ``epochs``, same dataset;
     anything else is an error); ``"if_compatible"`` continues from it when it is this run's and otherwise
     removes it and starts afresh, saying why on stderr (the workflow's jobs: a job ended mid-training picks
     up at its last epoch, with the bits of an uninterrupted run). A non-finite loss stops training with
-    CdprlError; the last good checkpoint stays in place.
+    CdprlError; the last good checkpoint stays in place. Adopting a recorded training instead:
+    :func:`cdprl.adopt.train_or_adopt`.
     """
+    ds = read_dataset(dataset_path)
+    check_preset_kind(ds, config.preset)
+    return fit(ds, out_dir, config, progress, resume)
+
+
+def fit(
+    ds: Dataset,
+    out_dir: str | os.PathLike,
+    config: IQLConfig,
+    progress: bool = True,
+    resume: bool | str = False,
+) -> dict[str, Any]:
+    """:func:`train` on a dataset already read."""
     config.validate()
     if resume not in (False, True, "if_compatible"):
         raise ValueError(f"resume: {resume!r} is not False, True or 'if_compatible'")
@@ -313,12 +322,6 @@ def train(
     ckpt = out / "checkpoint.json"
     if ckpt.exists() and not resume:
         raise CdprlError(f"{ckpt}: exists; resume it (--resume) or choose another output directory")
-    ds = read_dataset(dataset_path)
-    check_preset_kind(ds, config.preset)
-    if adopt is not None and adopt_training(adopt, out, config.to_dict(), ds.content_hash):
-        rows = _read_log(out / "log.csv", config.epochs)
-        steps = int(rows[-1]["steps"]) if rows else 0
-        return {**_summary(out, config, steps, 0, rows), "adopted_from": str(adopt)}
     if training_device(config.device).type == "cuda":
         deterministic_cublas()
     else:
@@ -331,6 +334,18 @@ def train(
     finally:
         torch.set_num_threads(threads)
         torch.use_deterministic_algorithms(deterministic)
+
+
+def replay(ds: Dataset, config: IQLConfig, epochs: int = 1) -> list[dict[str, str]]:
+    """The log rows of the first ``epochs`` epochs of this training, trained afresh in a temporary folder
+    (no epoch's numbers depend on the run's total ``epochs``): what :mod:`cdprl.adopt` compares a recorded
+    training's first rows with, bit for bit."""
+    import dataclasses
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="cdprl-replay-") as tmp:
+        fit(ds, tmp, dataclasses.replace(config, epochs=epochs), progress=False)
+        return read_log(Path(tmp) / "log.csv", epochs)
 
 
 def deterministic_cublas() -> None:
@@ -378,7 +393,12 @@ def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bo
     gen = torch.Generator().manual_seed(config.seed * 65_537 + _SAMPLE_STREAM)
     eval_gen = torch.Generator().manual_seed(config.seed * 65_537 + _EVAL_STREAM)
     eval_batch = data.batch(torch.randint(data.n, (min(config.eval_batch_size, data.n),), generator=eval_gen))
-    meta = {"config": config.to_dict(), "dataset": str(ds.path), "dataset_content_hash": ds.content_hash}
+    meta = {
+        "config": config.to_dict(),
+        "dataset": str(ds.path),
+        "dataset_content_hash": ds.content_hash,
+        "torch": torch.__version__,
+    }
     start, rows, last_good = 0, [], None
     if resume == "if_compatible":
         checked = _compatible_checkpoint(out, meta, config.epochs)
@@ -453,10 +473,10 @@ def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bo
             )
     _write_log(out / "log.csv", rows)  # also when the checkpoint was already at the last epoch
     _export(out, iql, data, ds, config)
-    return _summary(out, config, iql.step, start, rows)
+    return summarise(out, config, iql.step, start, rows)
 
 
-def _summary(
+def summarise(
     out: Path, config: IQLConfig, steps: int, resumed: int, rows: list[dict[str, Any]]
 ) -> dict[str, Any]:
     """What :func:`train` returns: paths, sizes, epochs taken over from a checkpoint, the last log row."""
@@ -474,7 +494,7 @@ def _resumed_log(prev: dict[str, Any], out: Path) -> list[dict[str, Any]]:
     """The log rows of the checkpoint's epochs: kept in checkpoint.json (log.csv is a workflow output, which
     Snakemake deletes when a job is ended), else log.csv's first rows; a missing epoch is an error."""
     n = int(prev.get("epoch", 0))
-    rows = prev["log"] if isinstance(prev.get("log"), list) else _read_log(out / "log.csv", n)
+    rows = prev["log"] if isinstance(prev.get("log"), list) else read_log(out / "log.csv", n)
     if len(rows) != n or any(int(r.get("epoch", -1)) != i + 1 for i, r in enumerate(rows)):
         raise CdprlError(
             f"{out}/checkpoint.json: at epoch {n}, but the log of {n - len(rows)} of its epochs is lost "
@@ -545,7 +565,7 @@ def _export(out: Path, iql: IQL, data: Data, ds: Dataset, config: IQLConfig) -> 
             "training": {"scale": data.reward_scale, "shift": data.reward_shift},
         },
         "training": {"epochs": config.epochs, "steps": iql.step},
-        "code": code_identity(),
+        "code": {"torch": torch.__version__},
     }
     cols = torch.tensor(iql.actor_columns, dtype=torch.long)
     mean, std = iql.obs_mean.cpu(), iql.obs_std.cpu()

@@ -2,8 +2,9 @@
 
 ``--resume-if-compatible`` (instead of ``--resume``) continues only a checkpoint of this very run and
 otherwise starts afresh: what the workflow's jobs use, so a job ended mid-training resumes. ``--adopt DIR``
-copies DIR's policy when it is this very training (cdprl.adopt; the workflow's ``adopt_trainings``), and
-the provenance sidecar then says where it came from.
+takes over DIR, a recorded training, when it is this very training (cdprl.adopt; the workflow's
+``adopt_trainings``): a finished one is copied, and the provenance sidecar then says where it came from; an
+unfinished one (a carried checkpoint) is resumed from its epoch.
 
 ``--set`` takes any IQLConfig field; the value is parsed by the field's type (ints, floats, booleans
 ``true/false``, tuples as ``256,256``, optional values as ``none``). An unknown key is an error naming it.
@@ -52,8 +53,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--adopt",
         metavar="DIR",
-        help="copy DIR's policy instead of training if it is this very training (same config, dataset, "
-        "training code and torch; cdprl.adopt), else train and say why",
+        help="take over DIR, a recorded training (finished: copied; unfinished: resumed), if it is this "
+        "very training (same config, dataset and torch, and its first epoch replays bit for bit; "
+        "cdprl.adopt), else train and say why",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--prov", help="provenance sidecar (JSON) to write once the policy is exported")
@@ -139,15 +141,15 @@ def adopted_provenance(source: Path) -> dict[str, Any]:
 
 
 def main(args: argparse.Namespace) -> int:
+    from cdprl.adopt import train_or_adopt  # torch import only when the command runs
     from cdprl.commands.common import check_outputs
-    from cdprl.training import train  # torch import only when the command runs
 
     overrides = parse_overrides(args.overrides)
     check_reward_settings(args.preset, overrides)
     cfg = preset(args.preset, **overrides)
     check_outputs(folders=[args.out], files=[args.prov])
-    summary = train(
-        args.dataset, args.out, cfg, progress=not args.no_progress, resume=_resume(args), adopt=args.adopt
+    summary = train_or_adopt(
+        args.dataset, args.out, cfg, adopt=args.adopt, progress=not args.no_progress, resume=_resume(args)
     )
     if args.prov:
         from cdprl.provenance import write_sidecar
@@ -155,6 +157,8 @@ def main(args: argparse.Namespace) -> int:
         extra = {"preset": args.preset, "learner": "cdprl", "epochs_resumed": summary["resumed_epochs"]}
         if "adopted_from" in summary:
             extra["adopted"] = adopted_provenance(Path(summary["adopted_from"]))
+        if "carried_from" in summary:
+            extra["carried_from"] = summary["carried_from"]
         write_sidecar(args.prov, "train", cfg.to_dict(), inputs=[args.dataset], seed=cfg.seed, extra=extra)
     print(json.dumps(summary["last"], sort_keys=False))
     return 0
