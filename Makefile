@@ -20,7 +20,7 @@ PARTIAL ?=
 ADOPT ?=
 ADOPT_DESIGN ?=
 
-.PHONY: env reproduce record quick ci-run test lint format bench bless clean
+.PHONY: env reproduce record record-continue record-save quick ci-run test lint format bench bless clean
 
 env: $(STAMP)
 
@@ -43,6 +43,24 @@ record: env  # the results record of `make reproduce`: the paper-faithful run, t
 	$(BIN)/cdprl record --from results --to docs/results/paper --configfile $(CONFIG) $(PARTIAL)
 	$(BIN)/cdprl record --from $(DESIGN_OUT) --to docs/results/paper/designs/$(notdir $(DESIGN_OUT)) \
 	  --partial $(DESIGN_RUN)
+
+# the committed record's run, continued across sittings and machines (README "Trainings carry over"):
+# `make record-continue` runs `make reproduce` against the record in the background, detached from the
+# shell (finished trainings copied, carried ones resumed, the rest trained; the paper-faithful run first,
+# the design after it); `make record-save` records every training's progress, ready to commit
+RECORD := docs/results/paper
+CONTINUE_LOG := results/logs/record-continue.log
+
+record-continue: env
+	@mkdir -p $(dir $(CONTINUE_LOG))
+	@if pgrep -f "bin/snakemake .*--cores" >/dev/null; then echo "error: a snakemake run is already going (pgrep -f 'bin/snakemake .*--cores')"; exit 1; fi
+	setsid nohup $(MAKE) --no-print-directory reproduce ADOPT=$(RECORD)/outputs \
+	  ADOPT_DESIGN=$(RECORD)/designs/$(notdir $(DESIGN_OUT))/outputs > $(CONTINUE_LOG) 2>&1 < /dev/null &
+	@echo "running in the background on $(CORES) cores; log: $(CONTINUE_LOG); save with: make record-save"
+
+record-save: env
+	$(MAKE) --no-print-directory record PARTIAL=--partial
+	@echo "ready to commit: git add $(RECORD) && git commit"
 
 quick: env
 	$(BIN)/snakemake --cores $(CORES) --configfile config/quick.yaml
