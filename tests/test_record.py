@@ -274,6 +274,10 @@ def test_committed_record_files_exist_and_commit_is_an_ancestor():
     rec = json.loads(rec_file.read_text())
     for rel in rec["files"]:
         assert (RECORD / rel).is_file(), rel
+    if "sha256" in rec:  # format 2: every file, weights and carried checkpoints included, is the recorded one
+        from cdprl.record import verify_record
+
+        assert verify_record(RECORD) == []
     for commit in rec["git_commits"]:
         r = subprocess.run(
             ["git", "-C", str(ROOT), "merge-base", "--is-ancestor", commit, "HEAD"], check=False
@@ -324,3 +328,21 @@ def test_an_unfinished_training_is_carried_and_a_later_record_only_gains(tmp_pat
     (out / f"outputs/{folder}/checkpoint.json").write_text("{}")
     r = _cdprl("record", "--from", str(res), "--to", str(out), "--partial")
     assert r.returncode == 1 and "changed since the earlier record" in r.stderr
+
+
+def test_an_interrupted_or_edited_record_does_not_check_whole(tmp_path):
+    """record.json, written last, lists every file's sha256: a summary.md written by a record that was
+    interrupted before its record.json (or edited by hand) is found by ``cdprl record --check``."""
+    res, out = tmp_path / "results", tmp_path / "record"
+    _tree(res)
+    assert _cdprl("record", "--from", str(res), "--to", str(out)).returncode == 0
+    ok = _cdprl("record", "--check", str(out))
+    assert ok.returncode == 0 and "is whole" in ok.stdout
+    (out / "summary.md").write_text("# Summary\n\nC1: a newer run's verdict\n")
+    bad = _cdprl("record", "--check", str(out))
+    assert bad.returncode == 1 and "summary.md: sha256 differs" in bad.stderr
+    (out / "tables/results_table.csv").unlink()
+    from cdprl.record import verify_record
+
+    problems = verify_record(out)
+    assert len(problems) == 2 and "results_table.csv: listed in record.json but missing" in problems[1]

@@ -384,6 +384,26 @@ def status_page(
     return "\n".join(lines) + "\n"
 
 
+def verify_record(to: str | os.PathLike) -> list[str]:
+    """What is wrong with the record in ``to``: each file ``record.json`` lists that is missing or has
+    another sha256 than it lists (a record interrupted while being written, or edited by hand); [] when
+    the record is whole. record.json is written last, so an interrupted write shows here."""
+    to = Path(to)
+    rec = read_earlier(to)
+    if not rec:
+        return [f"{to}/record.json: not found"]
+    hashes = rec.get("sha256")
+    if not isinstance(hashes, dict):
+        return [f"{to}/record.json: lists no sha256 of its files (format {rec.get('format')!r})"]
+    problems = []
+    for rel in rec.get("files", []):
+        if not (to / rel).is_file():
+            problems.append(f"{to / rel}: listed in record.json but missing")
+        elif hashes.get(rel) != sha256_file(to / rel):
+            problems.append(f"{to / rel}: sha256 differs from record.json's (changed after the record)")
+    return problems
+
+
 def _png_small(src: Path, dst: Path, max_width: int) -> tuple[int, int]:
     from PIL import Image
 
