@@ -142,3 +142,29 @@ def test_json_keys():
     assert sum(st["jobs"] for st in res["stages"].values()) == res["jobs"]
     for st in res["stages"].values():
         assert {"jobs", "core_s", "core_s_per_job", "projected_wall_s_alone"} <= set(st)
+
+
+def test_time_left_counts_a_finished_training_as_its_replay_and_a_carried_one_by_its_epochs(tmp_path):
+    """left_by_record: a finished training costs one replayed epoch, one carried at epoch 6 of 10 the
+    replay and 4 epochs; others keep their cost (hand-computed at 100 steps/s, 200 steps per epoch)."""
+    from cdprl.bench.reproduce import Job, left_by_record
+
+    cfg = {"iql": {"epochs": 10, "steps_per_epoch": 200}}
+    m = {"job_start_s": 1.0, "iql": {"sim": {"steps_per_s": 100.0}, "experiment": {"steps_per_s": 50.0}}}
+    jobs = {
+        "a": Job("a", "train_sim", {"policy": "linear", "seed": "0"}),
+        "b": Job("b", "train_sim", {"policy": "linear", "seed": "1"}),
+        "c": Job("c", "train_experiment", {"seed": "0"}),
+        "d": Job("d", "eval_policy", {}),
+    }
+    cost = {"a": 21.0, "b": 21.0, "c": 41.0, "d": 5.0}
+    trainings = {
+        "finished": ["sim/policies/linear/seed0"],
+        "carried": {"lab/policies/experiment/seed0": {"epoch": 6}},
+    }
+    (tmp_path / "record.json").write_text(json.dumps({"format": "cdprl-record-2", "trainings": trainings}))
+    left, counts = left_by_record(cfg, jobs, cost, m, tmp_path)
+    assert left == {"a": 1.0 + 2.0, "b": 21.0, "c": 1.0 + 5 * 4.0, "d": 5.0}
+    assert counts == {"finished": 1, "carried": 1, "epochs_recorded": 16}
+    with pytest.raises(CdprlError, match=r"no record\.json"):
+        left_by_record(cfg, jobs, cost, m, tmp_path / "none")

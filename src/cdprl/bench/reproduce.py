@@ -511,6 +511,47 @@ def job_costs(cfg: dict[str, Any], jobs: Mapping[str, Job], m: Mapping[str, Any]
     return out
 
 
+def training_folder(job: Job) -> str | None:
+    """The results folder of a training job (as a results record names its trainings), else None."""
+    if job.rule == "train_sim":
+        return f"sim/policies/{job.wildcards['policy']}/seed{job.wildcards['seed']}"
+    if job.rule == "train_experiment":
+        return f"lab/policies/experiment/seed{job.wildcards['seed']}"
+    return None
+
+
+def left_by_record(
+    cfg: dict[str, Any],
+    jobs: Mapping[str, Job],
+    cost: Mapping[str, float],
+    m: Mapping[str, Any],
+    record: Path,
+) -> tuple[dict[str, float], dict[str, int]]:
+    """The job costs of a run continued from the results record ``record`` (``make record-continue``): a
+    finished training costs its first-epoch replay (:mod:`cdprl.adopt`), a carried one the replay and its
+    epochs left; every other job is redone (a new machine regenerates the data). Also the counts of
+    trainings finished, carried, and the epochs the record holds."""
+    from cdprl.record import read_earlier
+
+    rec = read_earlier(record)
+    if not rec:
+        raise CdprlError(f"--record {record}: no record.json")
+    done = set((rec.get("trainings") or {}).get("finished", []))
+    carried = (rec.get("trainings") or {}).get("carried") or {}
+    epochs, per_epoch = int(cfg["iql"]["epochs"]), int(cfg["iql"]["steps_per_epoch"])
+    out, counts = dict(cost), {"finished": 0, "carried": 0, "epochs_recorded": 0}
+    for jid, job in jobs.items():
+        folder = training_folder(job)
+        if folder is None or (folder not in done and folder not in carried):
+            continue
+        rate = m["iql"]["sim" if job.rule == "train_sim" else "experiment"]["steps_per_s"]
+        at = epochs if folder in done else min(int(carried[folder]["epoch"]), epochs)
+        out[jid] = m["job_start_s"] + (epochs - at + 1) * per_epoch / rate
+        counts["finished" if folder in done else "carried"] += 1
+        counts["epochs_recorded"] += at
+    return out, counts
+
+
 def measure(cfg: dict[str, Any], quick: bool = False) -> dict[str, Any]:
     """Every rate the cost model needs, measured now (``quick``: fewer IQL steps and GEMM repeats)."""
     from cdprl import generalise as g
@@ -536,8 +577,11 @@ def _round(x: Any) -> Any:
     return x
 
 
-def run(cores: int = 2, config: str = CONFIG, quick: bool = False) -> dict[str, Any]:
-    """Measure, project and return the figures (see the module docstring)."""
+def run(
+    cores: int = 2, config: str = CONFIG, quick: bool = False, record: str | os.PathLike | None = None
+) -> dict[str, Any]:
+    """Measure, project and return the figures (see the module docstring); with ``record`` (a results
+    record of this config), also the machine time left to finish its run (:func:`left_by_record`)."""
     from cdprl.config import load_config
 
     if cores < 1:
@@ -631,6 +675,15 @@ def run(cores: int = 2, config: str = CONFIG, quick: bool = False) -> dict[str, 
         "loadavg_1min_start_end": [load0, os.getloadavg()[0]],
         "bench_wall_s": time.perf_counter() - t_start,
     }
+    if record is not None:
+        left, counts = left_by_record(cfg, jobs, cost, m, Path(record))
+        res["record"] = {
+            "path": str(record),
+            "trainings": sum(training_folder(j) is not None for j in jobs.values()),
+            **{f"trainings_{k}" if k != "epochs_recorded" else k: v for k, v in counts.items()},
+            "projected_left_wall_s": makespan(left, deps, cores),
+            "projected_left_wall_h": makespan(left, deps, cores) / 3600,
+        }
     for k, st in res["stages"].items():  # the stage's jobs alone on the cores (its own dependencies only)
         ids = {
             j
@@ -650,9 +703,11 @@ __all__ = [
     "gemm_flops",
     "iql_step_gemms",
     "job_costs",
+    "left_by_record",
     "makespan",
     "measure",
     "mlp_gemms",
     "parse_dag",
     "run",
+    "training_folder",
 ]

@@ -15,6 +15,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cores", type=int, default=2, help="reproduce: cores the projection schedules on")
     p.add_argument("--config", default="config/config.yaml", help="reproduce: the workflow config projected")
     p.add_argument("--quick", action="store_true", help="reproduce: fewer IQL steps and GEMM repeats")
+    p.add_argument(
+        "--record",
+        metavar="DIR",
+        help="reproduce: also the machine time left to finish the run of this results record",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -23,7 +28,7 @@ def main(args: argparse.Namespace) -> int:
     for name in names:
         mod = importlib.import_module(f"cdprl.bench.{name}")
         if name == "reproduce":
-            res = mod.run(cores=args.cores, config=args.config, quick=args.quick)
+            res = mod.run(cores=args.cores, config=args.config, quick=args.quick, record=args.record)
         else:
             res = mod.run()
         out.update(res if len(names) == 1 else {f"{name}.{k}": v for k, v in res.items()})
