@@ -211,3 +211,14 @@ def test_a_tampered_finished_training_is_refused(data_path, full, tmp_path, caps
     err = capsys.readouterr().err
     assert "adopted_from" not in summary and "not adopted" in err, err
     assert _same_weights(tmp_path / "new", full)  # trained afresh
+
+
+def test_a_record_written_before_a_config_field_existed_compares_with_its_default():
+    """A field added to IQLConfig later (its default keeps the earlier behaviour) does not make every
+    recorded training another training; a non-default value does."""
+    from cdprl.iql import config_change
+
+    new = preset("sim", **TINY).to_dict()
+    old = {k: v for k, v in new.items() if k != "gemm_precision"}
+    assert config_change(old, new) is None
+    assert config_change(old, {**new, "gemm_precision": "bf16x3"}) == ("gemm_precision", "fp32", "bf16x3")

@@ -180,14 +180,17 @@ def config_change(
     old: dict[str, Any], new: dict[str, Any], skip: tuple[str, ...] = ()
 ) -> tuple[str, Any, Any] | None:
     """The first IQLConfig field (not in ``skip``) whose value differs between two ``to_dict()`` records,
-    as (name, old, new); None when they agree (tuples and JSON lists compare equal)."""
+    as (name, old, new); None when they agree (tuples and JSON lists compare equal). A field a record
+    lacks (written before the field existed) has its default, which keeps the earlier behaviour."""
 
     def plain(v: Any) -> Any:
         return list(v) if isinstance(v, list | tuple) else v
 
+    defaults = IQLConfig().to_dict()
     for f in dataclasses.fields(IQLConfig):
-        if f.name not in skip and plain(old.get(f.name)) != plain(new.get(f.name)):
-            return f.name, old.get(f.name), new.get(f.name)
+        a, b = old.get(f.name, defaults[f.name]), new.get(f.name, defaults[f.name])
+        if f.name not in skip and plain(a) != plain(b):
+            return f.name, a, b
     return None
 
 
