@@ -317,3 +317,34 @@ def test_reference_motion_sums_to_the_displacement():
     # the motion summed over an episode, times the bound, is its displacement since its start
     assert 0.5 * u[:5].sum(axis=0) == pytest.approx(p_ref[4] - p_ref[0])
     assert 0.5 * u[5:].sum(axis=0) == pytest.approx(p_ref[8] - p_ref[5])
+
+
+@pytest.mark.parametrize(("bc_alpha", "target"), [(0.05, "best"), (100.0, "behaviour")])
+def test_ddpg_bc_extraction_reaches_the_known_limits_on_the_bandit(tmp_path, bc_alpha, target):
+    """policy_extraction ddpg_bc from the same IQL critics: with a small behaviour-cloning weight the
+    policy's mean is the bandit's best action a*(s); with a large one it is the behaviour's mean action,
+    0 here (a ~ U[-1, 1] whatever the context)."""
+    from cdprl.policy import load_policy
+
+    _bandit(tmp_path / "bandit.h5")
+    cfg = IQLConfig(
+        hidden=(64, 64),
+        epochs=3,
+        steps_per_epoch=300,
+        batch_size=256,
+        value_lr=1e-3,
+        policy_lr=1e-3,
+        eval_batch_size=256,
+        policy_extraction="ddpg_bc",
+        bc_alpha=bc_alpha,
+    )
+    train(tmp_path / "bandit.h5", tmp_path / "run", cfg, progress=False)
+    s = np.random.default_rng(7).uniform(-0.8, 0.8, (300, 2))
+    mu = load_policy(tmp_path / "run").act(s.astype(np.float32))[:, 0]
+    want = a_star(s) if target == "best" else np.zeros(len(s))
+    assert np.sqrt(np.mean((mu - want) ** 2)) < 0.05, np.sqrt(np.mean((mu - want) ** 2))
+
+
+def test_an_unknown_policy_extraction_is_a_config_error():
+    with pytest.raises(CdprlError, match="policy_extraction"):
+        IQLConfig(policy_extraction="greedy").validate()

@@ -49,6 +49,7 @@ from cdprl.errors import CdprlError
 from cdprl.features import FEATURES
 
 BETA_CONVENTIONS = ("inverse_temperature", "temperature")
+EXTRACTIONS = ("awr", "ddpg_bc")
 UPDATE_ORDERS = ("jax", "rlkit")
 DEVICE_TYPES = ("cpu", "cuda")
 CUDA_REQUIREMENTS = "envs/requirements-cuda.txt"
@@ -72,6 +73,12 @@ class IQLConfig:
     beta: float = 5.0  # β
     beta_convention: str = "inverse_temperature"  # or "temperature" (rlkit): weight exp(A / β)
     exp_adv_clip: float = 100.0  # w = exp(min(x, log 100))
+    # policy extraction from the critics: "awr" (IQL paper eq. 7: the paper's, the default), or "ddpg_bc":
+    # maximise Q̄ with a behaviour-cloning term, L_π = −E[Q̄(s, μ(s))] / E|Q̄(s, μ(s))| + bc_alpha E‖μ(s) − a‖²
+    # (TD3+BC's normalisation; compared with AWR in Park et al. 2024, "Is Value Learning Really the Main
+    # Bottleneck in Offline RL?"): its fixed point is not the behaviour-weighted mean AWR shrinks towards
+    policy_extraction: str = "awr"
+    bc_alpha: float = 0.4  # ddpg_bc's behaviour-cloning weight beside the normalised Q term (TD3+BC: 1 / 2.5)
     update_order: str = "jax"  # or "rlkit"
     policy_update_period: int = 1  # policy parameters change on steps n ≡ 0 (mod period)
     target_tau: float = 0.005  # Polyak rate α: target ← (1 − α) target + α Q (paper silent; JAX/CORL value)
@@ -158,6 +165,10 @@ class IQLConfig:
             raise bad("obs_features", f"unknown feature '{unknown[0]}' (choose from {sorted(FEATURES)})")
         if self.actor_gain is not None and self.actor_gain not in self.obs_features:
             raise bad("actor_gain", f"must be one of obs_features {list(self.obs_features)}")
+        if self.policy_extraction not in EXTRACTIONS:
+            raise bad("policy_extraction", f"must be one of {list(EXTRACTIONS)}")
+        if not self.bc_alpha >= 0:
+            raise bad("bc_alpha", "must be >= 0")
         if self.reward_transform is not None and len(self.reward_transform) != 2:
             raise bad("reward_transform", "must be (scale, shift) or None")
         training_device(self.device)
@@ -671,6 +682,29 @@ class IQL:
         adam_step(self.actor_opt, [d_log_std, *grads])  # parameters(): log_std first
         return loss, w
 
+    def _update_policy_ddpg_bc(self, obs: Tensor, act: Tensor) -> tuple[Tensor, Tensor]:
+        """One Adam step on L_π = −E[Q̄(s, μ)] / E|Q̄(s, μ)| + bc_alpha E‖μ − a‖² (IQLConfig.policy_extraction
+        "ddpg_bc"; Q̄ = min of the online critics, their weights fixed); autograd through μ only. Returns
+        (loss, E‖μ − a‖²) detached; the log-std gets no gradient (the deployed action is μ)."""
+        pi = self.actor
+        gain = self.actor_gain_input(obs)
+        critic_obs = self.critic_inputs(obs)
+        if len(self.actor_columns) < self.obs_dim:
+            obs = obs.index_select(1, self._actor_idx)
+        params = list(pi.parameters())  # log_std first
+        with torch.enable_grad():
+            mean = pi(obs, gain)
+            q = _forward(self._views["q"], torch.cat([critic_obs, mean], dim=-1), None, self._prec)
+            q_bar = q.amin(dim=0)[:, 0]
+            bc = (mean - act).square().sum(-1).mean()
+            loss = -q_bar.mean() / q_bar.abs().mean().detach().clamp_min(1e-8) + self.config.bc_alpha * bc
+            grads = torch.autograd.grad(loss, params, allow_unused=True)
+        adam_step(
+            self.actor_opt,
+            [torch.zeros_like(p) if g is None else g for p, g in zip(params, grads, strict=True)],
+        )
+        return loss.detach(), bc.detach()
+
     @torch.no_grad()
     def update(self, batch: Batch) -> dict[str, Tensor]:
         """One gradient step in ``config.update_order``; returns detached scalar tensors (no host sync).
@@ -695,7 +729,9 @@ class IQL:
             else:
                 next_v = self._v(next_obs)
         out = {"v_loss": v_loss, "v_mean": v.mean(), "adv_mean": (q_bar - v).mean()}
-        if policy_step:
+        if policy_step and c.policy_extraction == "ddpg_bc":  # weight_mean logs E‖μ − a‖² there
+            out["policy_loss"], out["weight_mean"] = self._update_policy_ddpg_bc(obs_all, act)
+        elif policy_step:
             out["policy_loss"], w = self._update_policy(obs_all, act, q_bar - v)
             out["weight_mean"] = w.mean()
         y = rew + c.discount * mask * next_v
