@@ -74,11 +74,13 @@ class IQLConfig:
     beta_convention: str = "inverse_temperature"  # or "temperature" (rlkit): weight exp(A / β)
     exp_adv_clip: float = 100.0  # w = exp(min(x, log 100))
     # policy extraction from the critics: "awr" (IQL paper eq. 7: the paper's, the default), or "ddpg_bc":
-    # maximise Q̄ with a behaviour-cloning term, L_π = −E[Q̄(s, μ(s))] / E|Q̄(s, μ(s))| + bc_alpha E‖μ(s) − a‖²
-    # (TD3+BC's normalisation; compared with AWR in Park et al. 2024, "Is Value Learning Really the Main
-    # Bottleneck in Offline RL?"): its fixed point is not the behaviour-weighted mean AWR shrinks towards
+    # maximise Q̄ with a behaviour-cloning term (DDPG+BC, compared with AWR in Park et al. 2024, "Is Value
+    # Learning Really the Main Bottleneck in Offline RL?"), L_π = −E[Q̄(s, μ)] / E|Q̄(s, μ) − V(s)| +
+    # bc_alpha E‖μ − a‖²: its fixed point is not the behaviour-weighted mean AWR shrinks towards. The Q
+    # term is scaled by the advantage's magnitude, not TD3+BC's E|Q̄|: the same gradient direction, but
+    # unchanged by a reward offset (the experiment's 0.04 r + 2.8 puts E|Q̄| ~ 280, A ~ 0.1)
     policy_extraction: str = "awr"
-    bc_alpha: float = 0.4  # ddpg_bc's behaviour-cloning weight beside the normalised Q term (TD3+BC: 1 / 2.5)
+    bc_alpha: float = 0.4  # ddpg_bc's behaviour-cloning weight beside the normalised Q term
     update_order: str = "jax"  # or "rlkit"
     policy_update_period: int = 1  # policy parameters change on steps n ≡ 0 (mod period)
     target_tau: float = 0.005  # Polyak rate α: target ← (1 − α) target + α Q (paper silent; JAX/CORL value)
@@ -682,10 +684,11 @@ class IQL:
         adam_step(self.actor_opt, [d_log_std, *grads])  # parameters(): log_std first
         return loss, w
 
-    def _update_policy_ddpg_bc(self, obs: Tensor, act: Tensor) -> tuple[Tensor, Tensor]:
-        """One Adam step on L_π = −E[Q̄(s, μ)] / E|Q̄(s, μ)| + bc_alpha E‖μ − a‖² (IQLConfig.policy_extraction
-        "ddpg_bc"; Q̄ = min of the online critics, their weights fixed); autograd through μ only. Returns
-        (loss, E‖μ − a‖²) detached; the log-std gets no gradient (the deployed action is μ)."""
+    def _update_policy_ddpg_bc(self, obs: Tensor, act: Tensor, v: Tensor) -> tuple[Tensor, Tensor]:
+        """One Adam step on L_π = −E[Q̄(s, μ)] / E|Q̄(s, μ) − V(s)| + bc_alpha E‖μ − a‖²
+        (IQLConfig.policy_extraction "ddpg_bc"; Q̄ = min of the online critics, their weights and V fixed);
+        autograd through μ only. Returns (loss, E‖μ − a‖²) detached; the log-std gets no gradient (the
+        deployed action is μ)."""
         pi = self.actor
         gain = self.actor_gain_input(obs)
         critic_obs = self.critic_inputs(obs)
@@ -697,7 +700,8 @@ class IQL:
             q = _forward(self._views["q"], torch.cat([critic_obs, mean], dim=-1), None, self._prec)
             q_bar = q.amin(dim=0)[:, 0]
             bc = (mean - act).square().sum(-1).mean()
-            loss = -q_bar.mean() / q_bar.abs().mean().detach().clamp_min(1e-8) + self.config.bc_alpha * bc
+            scale = (q_bar - v).abs().mean().detach().clamp_min(1e-8)
+            loss = -q_bar.mean() / scale + self.config.bc_alpha * bc
             grads = torch.autograd.grad(loss, params, allow_unused=True)
         adam_step(
             self.actor_opt,
@@ -730,7 +734,7 @@ class IQL:
                 next_v = self._v(next_obs)
         out = {"v_loss": v_loss, "v_mean": v.mean(), "adv_mean": (q_bar - v).mean()}
         if policy_step and c.policy_extraction == "ddpg_bc":  # weight_mean logs E‖μ − a‖² there
-            out["policy_loss"], out["weight_mean"] = self._update_policy_ddpg_bc(obs_all, act)
+            out["policy_loss"], out["weight_mean"] = self._update_policy_ddpg_bc(obs_all, act, v)
         elif policy_step:
             out["policy_loss"], w = self._update_policy(obs_all, act, q_bar - v)
             out["weight_mean"] = w.mean()

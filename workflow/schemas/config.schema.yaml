@@ -51,7 +51,7 @@ $defs:
       expectile: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, description: "expectile tau of the V loss", source: "Table 1"}
       exp_adv_clip: {type: number, exclusiveMinimum: 0, description: "upper clip of the advantage weight", source: "IQL reference implementations"}
       policy_extraction: {enum: [awr, ddpg_bc], description: "policy extraction from the critics: awr (advantage-weighted regression, the paper's) or ddpg_bc (maximise Q with a behaviour-cloning term)", source: "awr: IQL paper eq. 7; ddpg_bc: Park et al. 2024, TD3+BC normalisation"}
-      bc_alpha: {type: number, minimum: 0, description: "ddpg_bc's behaviour-cloning weight on E|mu(s) - a|^2 beside the normalised -Q term", source: "TD3+BC (Fujimoto and Gu 2021): alpha = 2.5 on the Q term, i.e. 0.4 here"}
+      bc_alpha: {type: number, minimum: 0, description: "ddpg_bc's behaviour-cloning weight on E|mu(s) - a|^2 beside -Q scaled by the mean |advantage|", source: "TD3+BC (Fujimoto and Gu 2021): alpha = 2.5 on the normalised Q term, i.e. 0.4 here"}
       target_tau: {type: number, exclusiveMinimum: 0, maximum: 1, description: "Polyak rate of the target Q networks", source: "IQL reference implementations"}
       update_order: {enum: [jax, rlkit], description: "order of the V, Q and policy updates within a step: jax (the IQL paper's code) or rlkit", source: "IQL reference implementations"}
       gemm_precision: {enum: [fp32, bf16x3], description: "the IQL update's GEMMs: fp32, or bf16x3 (each operand split into two bf16 parts, three bf16 products accumulated in fp32; for CPUs with bf16 units, AMX: slower than fp32 without them, see docs/benchmarks.md)", source: "implementation choice"}
@@ -99,7 +99,7 @@ $defs:
       expectile: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, description: "expectile tau of the V loss", source: "Table 1"}
       exp_adv_clip: {type: number, exclusiveMinimum: 0, description: "upper clip of the advantage weight", source: "IQL reference implementations"}
       policy_extraction: {enum: [awr, ddpg_bc], description: "policy extraction from the critics: awr (advantage-weighted regression, the paper's) or ddpg_bc (maximise Q with a behaviour-cloning term)", source: "awr: IQL paper eq. 7; ddpg_bc: Park et al. 2024, TD3+BC normalisation"}
-      bc_alpha: {type: number, minimum: 0, description: "ddpg_bc's behaviour-cloning weight on E|mu(s) - a|^2 beside the normalised -Q term", source: "TD3+BC (Fujimoto and Gu 2021): alpha = 2.5 on the Q term, i.e. 0.4 here"}
+      bc_alpha: {type: number, minimum: 0, description: "ddpg_bc's behaviour-cloning weight on E|mu(s) - a|^2 beside -Q scaled by the mean |advantage|", source: "TD3+BC (Fujimoto and Gu 2021): alpha = 2.5 on the normalised Q term, i.e. 0.4 here"}
       target_tau: {type: number, exclusiveMinimum: 0, maximum: 1, description: "Polyak rate of the target Q networks", source: "IQL reference implementations"}
       update_order: {enum: [jax, rlkit], description: "order of the V, Q and policy updates within a step: jax (the IQL paper's code) or rlkit", source: "IQL reference implementations"}
       gemm_precision: {enum: [fp32, bf16x3], description: "the IQL update's GEMMs: fp32, or bf16x3 (each operand split into two bf16 parts, three bf16 products accumulated in fp32; for CPUs with bf16 units, AMX: slower than fp32 without them, see docs/benchmarks.md)", source: "implementation choice"}
