@@ -210,6 +210,20 @@ rows:
       the fixed point in x (0.45-0.5 of m*) and leaves y and z: end residual about (0.51, 0.44, 0.20) x open
       loop's per axis, test line 0.36-0.43; held-out lab mean 0.45-0.52
     end_ratio: [0.36, 0.43]
+  - id: H11
+    overlay: config/ablations/h11_gain_constant_ddpg_bc.yaml
+    change: >-
+      as H9 with the policy extracted by DDPG+BC (maximise the critics' Q, scaled by the mean |advantage|,
+      with a behaviour-cloning weight 0.4) instead of AWR; same critics, data and steps
+    prediction: >-
+      written before any H11 run (round two of the study, after H9/H10: AWR's fixed point 0.27-0.82 of m*
+      per axis). The behaviour's actions are small in bound units (m in +-0.02 on ~1 mm per cycle: ~0.05
+      of the 0.3 mm bound), so with the Q term scaled by E|A| the behaviour-cloning pull (weight 0.4) is
+      ~1/400 of the pull towards the critics' argmax: the gain goes to where the critics put the best
+      compensation, 0.8-1.1 of m* on every axis, if their action gradient is right, which the H9
+      diagnosis (advantages ranked the episodes' m) suggests. Test line 0.05-0.25 of open loop (the
+      calibrated controller 0.055); held-out lab mean 0.1-0.35
+    end_ratio: [0.05, 0.25]
 # The simulation half (claim C1 with the paper's policy input, the whole 30-value state): does H1 or H2
 # explain that failure and fix it? Each row is a simulation-only overlay over the quick profile (5
 # seeds); `cdprl study` reads its tables/sim/results_table.csv and states the linear policy's path RMS
