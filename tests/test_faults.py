@@ -376,6 +376,32 @@ def test_atomically_written_files_get_the_umask_mode(tmp_path):
     assert (tmp_path / "b.json").stat().st_mode & 0o777 == 0o644
 
 
+@pytest.mark.parametrize(("umask", "mode"), [(0o022, 0o644), (0o027, 0o640)])
+def test_weights_and_checkpoints_get_the_umask_mode(tmp_path, umask, mode):
+    import os
+
+    from cdprl.dataset import synthetic_dataset, write_dataset
+    from cdprl.iql import preset
+    from cdprl.training import train
+
+    data = tmp_path / "d.h5"
+    out = tmp_path / "run"
+    old = os.umask(umask)
+    try:
+        write_dataset(data, *synthetic_dataset(n_episodes=2, steps=20))
+        tiny = dict(epochs=1, steps_per_epoch=2, batch_size=16, hidden=(8, 8))
+        train(data, out, preset("sim", **tiny), progress=False)
+    finally:
+        os.umask(old)
+    files = {
+        str(p.relative_to(tmp_path)): p.stat().st_mode & 0o777 for p in tmp_path.rglob("*") if p.is_file()
+    }
+    assert {"run/policy.safetensors", "run/checkpoints/epoch_0001.safetensors"} <= set(files)
+    assert files == dict.fromkeys(
+        files, mode
+    )  # the safetensors files were 0600 (their writer's own temporary)
+
+
 def test_shell_rules_quote_every_path(tmp_path):
     import shlex
     import subprocess

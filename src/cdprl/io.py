@@ -138,7 +138,8 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
     failure (the CLI turns SIGTERM into an exception so this runs, :func:`sigterm_raises`; a SIGKILLed
     writer's file is removed by the next write of ``path``, :func:`remove_stale_temporaries`). A full
     device or quota is a one-line CdprlError naming ``path``. The file gets the mode a plain ``open``
-    would give it (0666 minus the umask), not mkstemp's private 0600. ``suffix`` (e.g. ".c3d") ends the
+    would give it (0666 minus the umask), not the private 0600 of mkstemp or of a writer that renames its
+    own temporary file onto the path it is given (safetensors). ``suffix`` (e.g. ".c3d") ends the
     temporary name, for a writer that insists on an extension.
     """
     if suffix and not re.fullmatch(r"\.[A-Za-z0-9]+", suffix):
@@ -152,11 +153,13 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
             prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp" + suffix, dir=path.parent
         )
         tmp_path = Path(tmp)
-        os.fchmod(fd, 0o666 & ~_umask())
+        mode = 0o666 & ~_umask()
+        os.fchmod(fd, mode)
         os.close(fd)
         yield tmp_path
         if _terminated:  # a SIGTERM whose exception Python dropped: never commit after it
             raise _terminated[0]
+        os.chmod(tmp_path, mode)  # again: a writer may have put its own file there (safetensors: 0600)
         os.replace(tmp_path, path)
     except Exception as exc:
         full = no_space(exc)
