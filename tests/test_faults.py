@@ -436,6 +436,35 @@ def test_shell_rules_quote_every_path(tmp_path):
         assert stray not in tokens and not any(t.startswith("space/") for t in tokens), cmd
 
 
+@pytest.mark.parametrize("under", [False, True], ids=["outdir a file", "outdir under a file"])
+def test_an_outdir_that_is_a_file_is_one_config_line(tmp_path, under):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    file = tmp_path / "results"
+    file.write_text("not a folder\n")
+    outdir = file / "sub" if under else file
+    over = tmp_path / "over.yaml"
+    over.write_text(f"outdir: '{outdir}'\n")
+    res = subprocess.run(
+        [str(Path(sys.executable).parent / "snakemake"), "-n", "-q", "--configfile", "config/ci.yaml", over],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=180,
+        stdin=subprocess.DEVNULL,
+    )
+    assert res.returncode != 0
+    out = res.stdout + res.stderr
+    assert "Traceback" not in out, out[-2000:]  # was NotADirectoryError from the DAG's scan of outdir
+    where = f"{outdir}: {file}" if under else str(outdir)
+    assert f"cdprl: config error: outdir: {where} is a file, not a folder" in res.stderr.splitlines(), out[
+        -2000:
+    ]
+
+
 # ---- 5b. files: signals, a full disk, a read-only folder ---------------------------------------------------
 def _cdprl(*args: str, **kw):
     """``python -m cdprl.cli ARGS`` as a child process (stdout, stderr piped, text)."""

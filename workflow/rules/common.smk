@@ -46,6 +46,28 @@ shell.prefix(
 CONDA_ENV = "../../envs/cdprl.yaml"  # conda: for users with --sdm conda; ignored otherwise (pip lock)
 
 OUT = config["outdir"].rstrip("/")
+
+
+def _outdir_refusal(out):
+    """Why the folder `out` cannot hold the outputs (it, or the nearest existing path above it, is a
+    file), else None: snakemake's scan of the outputs would end in a NotADirectoryError traceback.
+    """
+    probe = Path(out or ".")
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        return (
+            f"{out} is a file, not a folder"
+            if probe == Path(out)
+            else f"{out}: {probe} is a file, not a folder"
+        )
+    return None
+
+
+_why = _outdir_refusal(OUT)
+if _why:  # before snakemake builds the DAG
+    sys.exit(f"cdprl: config error: outdir: {_why}")
+
 # imports are untracked by snakemake: every rule lists the source files of the command it runs as input,
 # the import closure of its entry points computed from the package (cdprl.codedeps)
 
