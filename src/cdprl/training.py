@@ -24,6 +24,7 @@ driver and torch build (:mod:`cdprl.iql`); the malloc tuning is for CPU training
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import math
@@ -340,7 +341,6 @@ def replay(ds: Dataset, config: IQLConfig, epochs: int = 1) -> list[dict[str, st
     """The log rows of the first ``epochs`` epochs of this training, trained afresh in a temporary folder
     (no epoch's numbers depend on the run's total ``epochs``): what :mod:`cdprl.adopt` compares a recorded
     training's first rows with, bit for bit."""
-    import dataclasses
     import tempfile
 
     with tempfile.TemporaryDirectory(prefix="cdprl-replay-") as tmp:
@@ -387,7 +387,29 @@ def actor_gain(ds: Dataset, config: IQLConfig) -> ActorGain | None:
     return ActorGain(tuple(cols), float(ds.attrs["action_scale_m"]))
 
 
-def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bool | str) -> dict[str, Any]:
+@dataclasses.dataclass
+class Run:
+    """One training's state in the loop: its data, learner, random streams, log rows and checkpoint."""
+
+    ds: Dataset
+    out: Path
+    config: IQLConfig
+    data: Data
+    iql: IQL
+    gen: torch.Generator  # the minibatch stream, the only one training consumes
+    eval_batch: Batch  # the fixed (s, a) of the logged mean Q1, Q2, V
+    meta: dict[str, Any]  # what every checkpoint records besides its epoch
+    rows: list[dict[str, Any]]
+    start: int  # the epoch resumed from (0: fresh)
+    last_good: int | None
+
+    def sample(self) -> Batch:
+        """The next minibatch of this training's stream."""
+        return self.data.batch(torch.randint(self.data.n, (self.config.batch_size,), generator=self.gen))
+
+
+def open_run(ds: Dataset, out: Path, config: IQLConfig, resume: bool | str) -> Run:
+    """A training's :class:`Run`, resumed from ``out``'s checkpoint as ``resume`` says (see :func:`train`)."""
     data = Data(ds, config)
     iql = IQL(data.obs_dim, data.act_dim, config, data.obs_mean, data.obs_std, actor_gain(ds, config))
     gen = torch.Generator().manual_seed(config.seed * 65_537 + _SAMPLE_STREAM)
@@ -399,17 +421,66 @@ def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bo
         "dataset_content_hash": ds.content_hash,
         "torch": torch.__version__,
     }
-    start, rows, last_good = 0, [], None
+    run = Run(ds, out, config, data, iql, gen, eval_batch, meta, [], 0, None)
     if resume == "if_compatible":
         checked = _compatible_checkpoint(out, meta, config.epochs)
     else:
         checked = _resumable_checkpoint(out, meta, config.epochs) if resume else None
     if checked is not None:
-        prev, rows = checked
-        start = last_good = load_checkpoint(out, iql, gen, prev)["epoch"]
-    bar_total = None
+        prev, run.rows = checked
+        run.start = run.last_good = load_checkpoint(out, iql, gen, prev)["epoch"]
+    return run
+
+
+def end_epoch(
+    run: Run, epoch: int, sums: list[Tensor], n_pi: int, dt: float, t_run: float
+) -> dict[str, float]:
+    """Close epoch ``epoch`` (0-based) of ``run``: its log row from the summed step values ``sums`` (the
+    step keys, then the policy keys over ``n_pi`` policy steps), the evaluation batch's mean Q1, Q2, V, the
+    log and the checkpoint; a non-finite value stops the training with CdprlError. Returns the stats."""
+    ev = run.iql.evaluate(run.eval_batch.obs, run.eval_batch.act)
+    vals = torch.stack([*sums, ev["eval_q1"], ev["eval_q2"], ev["eval_v"]]).tolist()  # one sync
+    s = run.config.steps_per_epoch
+    stats = dict(zip(_STEP_KEYS, (v / s for v in vals[: len(_STEP_KEYS)]), strict=True))
+    pi_vals = vals[len(_STEP_KEYS) : len(_STEP_KEYS) + len(_POLICY_KEYS)]
+    stats.update(zip(_POLICY_KEYS, (v / max(n_pi, 1) for v in pi_vals), strict=True))
+    stats.update(zip(("eval_q1", "eval_q2", "eval_v"), vals[-3:], strict=True))
+    stats["eval_q_mean"] = 0.5 * (stats["eval_q1"] + stats["eval_q2"])
+    bad = [k for k, v in stats.items() if not math.isfinite(v)]
+    if bad:
+        last = run.last_good
+        kept = f"last good checkpoint: epoch {last}" if last else "no checkpoint was written"
+        raise CdprlError(
+            f"{run.out}: training diverged in epoch {epoch + 1}: non-finite {', '.join(bad)} "
+            f"({bad[0]} = {stats[bad[0]]}); stopped, {kept}"
+        )
+    run.rows.append(
+        {
+            "epoch": epoch + 1,
+            "steps": run.iql.step,
+            **{k: _fmt(stats[k]) for k in LOG_COLUMNS if k in stats},
+            "steps_per_s": f"{s / dt:.1f}",
+            "elapsed_s": f"{time.perf_counter() - t_run:.1f}",
+        }
+    )
+    _write_log(run.out / "log.csv", run.rows)
+    save_checkpoint(run.out, run.iql, run.gen, epoch + 1, {**run.meta, "log": run.rows})  # see _resumed_log
+    run.last_good = epoch + 1
+    return stats
+
+
+def finish(run: Run) -> dict[str, Any]:
+    """Write the log and export the policy and critics of a run whose epochs are done; its summary."""
+    _write_log(run.out / "log.csv", run.rows)  # also when the checkpoint was already at the last epoch
+    _export(run.out, run.iql, run.data, run.ds, run.config)
+    return summarise(run.out, run.config, run.iql.step, run.start, run.rows)
+
+
+def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bool | str) -> dict[str, Any]:
+    run = open_run(ds, out, config, resume)
+    iql, bar_total = run.iql, None
     t_run = time.perf_counter()
-    for epoch in range(start, config.epochs):
+    for epoch in range(run.start, config.epochs):
         t0 = time.perf_counter()
         acc = [torch.zeros((), device=iql.device) for _ in _STEP_KEYS]
         acc_pi = [torch.zeros((), device=iql.device) for _ in _POLICY_KEYS]
@@ -426,8 +497,7 @@ def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bo
         if bar_total is not None:
             bar.set_postfix_str(f"total ETA {bar_total}")
         for _ in range(config.steps_per_epoch):
-            idx = torch.randint(data.n, (config.batch_size,), generator=gen)
-            res = iql.update(data.batch(idx))
+            res = iql.update(run.sample())
             torch._foreach_add_(acc, [res[k] for k in _STEP_KEYS])
             if "policy_loss" in res:
                 torch._foreach_add_(acc_pi, [res[k] for k in _POLICY_KEYS])
@@ -435,45 +505,16 @@ def _train(ds: Dataset, out: Path, config: IQLConfig, progress: bool, resume: bo
             bar.update(1)
         bar.close()
         dt = time.perf_counter() - t0
-        ev = iql.evaluate(eval_batch.obs, eval_batch.act)
-        vals = torch.stack([*acc, *acc_pi, ev["eval_q1"], ev["eval_q2"], ev["eval_v"]]).tolist()  # one sync
-        s = config.steps_per_epoch
-        stats = dict(zip(_STEP_KEYS, (v / s for v in vals[: len(_STEP_KEYS)]), strict=True))
-        pi_vals = vals[len(_STEP_KEYS) : len(_STEP_KEYS) + len(_POLICY_KEYS)]
-        stats.update(zip(_POLICY_KEYS, (v / max(n_pi, 1) for v in pi_vals), strict=True))
-        stats.update(zip(("eval_q1", "eval_q2", "eval_v"), vals[-3:], strict=True))
-        stats["eval_q_mean"] = 0.5 * (stats["eval_q1"] + stats["eval_q2"])
-        bad = [k for k, v in stats.items() if not math.isfinite(v)]
-        if bad:
-            kept = f"last good checkpoint: epoch {last_good}" if last_good else "no checkpoint was written"
-            raise CdprlError(
-                f"{out}: training diverged in epoch {epoch + 1}: non-finite {', '.join(bad)} "
-                f"({bad[0]} = {stats[bad[0]]}); stopped, {kept}"
-            )
-        rows.append(
-            {
-                "epoch": epoch + 1,
-                "steps": iql.step,
-                **{k: _fmt(stats[k]) for k in LOG_COLUMNS if k in stats},
-                "steps_per_s": f"{s / dt:.1f}",
-                "elapsed_s": f"{time.perf_counter() - t_run:.1f}",
-            }
-        )
-        _write_log(out / "log.csv", rows)
-        save_checkpoint(out, iql, gen, epoch + 1, {**meta, "log": rows})  # the log: see _resumed_log
-        last_good = epoch + 1
-        remaining = (config.epochs - epoch - 1) * dt
-        bar_total = time.strftime("%H:%M:%S", time.gmtime(remaining))
+        stats = end_epoch(run, epoch, [*acc, *acc_pi], n_pi, dt, t_run)
+        bar_total = time.strftime("%H:%M:%S", time.gmtime((config.epochs - epoch - 1) * dt))
         if progress:
             print(
                 f"epoch {epoch + 1}/{config.epochs}: q_loss {stats['q_loss']:.4g} "
                 f"v_loss {stats['v_loss']:.4g} Q {stats['eval_q_mean']:.4g} V {stats['eval_v']:.4g} "
-                f"{s / dt:.0f} steps/s ETA {bar_total}",
+                f"{config.steps_per_epoch / dt:.0f} steps/s ETA {bar_total}",
                 file=sys.stderr,
             )
-    _write_log(out / "log.csv", rows)  # also when the checkpoint was already at the last epoch
-    _export(out, iql, data, ds, config)
-    return summarise(out, config, iql.step, start, rows)
+    return finish(run)
 
 
 def summarise(
