@@ -8,7 +8,6 @@ reward transform once (simulation: min-max to [0, 1]; experiment: 0.04 x + 2.8),
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
@@ -18,7 +17,7 @@ import numpy as np
 
 from cdprl.behaviour import SimBehaviour
 from cdprl.control import Controller
-from cdprl.dataset import merge_datasets, provenance_attrs, read_dataset, write_dataset
+from cdprl.dataset import merged, provenance_attrs, write_dataset
 from cdprl.errors import CdprlError
 from cdprl.reality import true_model
 from cdprl.robot import Robot, load_robot
@@ -196,28 +195,18 @@ def finalise(
     ``unit``: r' = (r - min) / (max - min) over the merged data (simulation, §3.5); ``affine``:
     r' = scale r + shift (experiment: 0.04 r + 2.8, Table 1); ``none``: raw.
     """
-    tmp = Path(out).with_name(Path(out).name + ".raw.h5")
-    merge_datasets(shards, tmp)
-    try:
-        d = read_dataset(tmp)
-        if d.reward_transform != (1.0, 0.0):
-            raise CdprlError(f"{tmp}: shards already carry a reward transform {d.reward_transform}")
-        r = d.rewards.astype(np.float64)
-        if transform == "unit":
-            lo, hi = float(r.min()), float(r.max())
-            scale, shift = (1.0 / (hi - lo), -lo / (hi - lo)) if hi > lo else (1.0, -lo)
-        elif transform == "none":
-            scale, shift = 1.0, 0.0
-        elif transform != "affine":
-            raise CdprlError(f"reward transform '{transform}': unknown (unit | affine | none)")
-        arrays = d.arrays()
-        arrays["rewards"] = (scale * r + shift).astype(np.float32)
-        attrs = dict(d.attrs)
-        attrs.pop("content_hash", None)
-        attrs["reward_transform"] = {"scale": float(scale), "shift": float(shift)}
-        cfg = attrs.get("config")
-        if isinstance(cfg, str):
-            attrs["config"] = json.loads(cfg)
-        return write_dataset(out, arrays, d.infos, attrs)
-    finally:
-        tmp.unlink(missing_ok=True)
+    arrays, infos, attrs = merged(shards, out)  # in memory: no second file beside ``out``
+    given = (float(attrs["reward_transform"]["scale"]), float(attrs["reward_transform"]["shift"]))
+    if given != (1.0, 0.0):
+        raise CdprlError(f"{shards[0]}: shards already carry a reward transform {given}")
+    r = arrays["rewards"].astype(np.float64)
+    if transform == "unit":
+        lo, hi = float(r.min()), float(r.max())
+        scale, shift = (1.0 / (hi - lo), -lo / (hi - lo)) if hi > lo else (1.0, -lo)
+    elif transform == "none":
+        scale, shift = 1.0, 0.0
+    elif transform != "affine":
+        raise CdprlError(f"reward transform '{transform}': unknown (unit | affine | none)")
+    arrays["rewards"] = (scale * r + shift).astype(np.float32)
+    attrs["reward_transform"] = {"scale": float(scale), "shift": float(shift)}
+    return write_dataset(out, arrays, infos, attrs)

@@ -31,7 +31,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import h5py
 import numpy as np
@@ -311,8 +311,9 @@ def write_dataset(
     opts: dict[str, Any] = {}
     if compression is not None:
         opts = {"compression": compression, "shuffle": True}
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w", track_order=True) as f:
+    with atomic_path(path) as tmp, open(tmp, "r+b", buffering=0) as raw:
+        sink = _SpillFile(raw)
+        with h5py.File(sink, "w", track_order=True) as f:
             for k in ARRAY_KEYS:
                 f.create_dataset(k, data=arr[k], **opts)
             g = f.create_group("infos")
@@ -324,7 +325,91 @@ def write_dataset(
                 f.attrs[k] = json.dumps(v, sort_keys=True) if k in JSON_ATTRS else v
             f.attrs["content_hash"] = digest
             f.attrs["format_version"] = FORMAT_VERSION
+        if sink.error is not None:  # HDF5 closed the file cleanly; atomic_path removes the temporary
+            raise sink.error
     return digest
+
+
+class _SpillFile:
+    """The file HDF5 writes a dataset through (h5py's ``fileobj`` driver), which never fails a write.
+
+    HDF5 cannot recover from a failed write (a full device): the dataset's close fails, the file's close
+    then reads freed memory (a segfault, in ``H5Fclose`` or at exit, after h5py's "Exception ignored"
+    tracebacks). So the first failed write is kept in :attr:`error`, and that write and every later one go
+    to memory instead: HDF5 finishes and closes the file as usual, and the caller raises :attr:`error`.
+    """
+
+    def __init__(self, raw: BinaryIO) -> None:
+        self._raw = raw  # unbuffered: a failure shows in the write that meets it
+        self._pos = 0
+        self._spilled: list[tuple[int, bytes]] = []  # (offset, bytes) written after the failure, in order
+        self._size = 0  # the file's size as HDF5 sees it, once spilled
+        self.error: OSError | None = None
+
+    def _spill(self, exc: OSError) -> None:
+        self.error = exc
+        self._size = self._raw.seek(0, os.SEEK_END)
+
+    def seek(self, pos: int, whence: int = os.SEEK_SET) -> int:
+        if whence == os.SEEK_END:
+            pos += self._size if self.error is not None else self._raw.seek(0, os.SEEK_END)
+        elif whence == os.SEEK_CUR:
+            pos += self._pos
+        self._pos = pos
+        return pos
+
+    def tell(self) -> int:
+        return self._pos
+
+    def write(self, data: Any) -> int:
+        view = memoryview(data).cast("B")
+        done = 0
+        if self.error is None:
+            try:
+                self._raw.seek(self._pos)
+                while done < len(view):  # a raw write may write part of it
+                    done += self._raw.write(view[done:]) or 0
+            except OSError as exc:
+                self._spill(exc)
+        if done < len(view):
+            self._spilled.append((self._pos + done, bytes(view[done:])))
+            self._size = max(self._size, self._pos + len(view))
+        self._pos += len(view)
+        return len(view)
+
+    def readinto(self, buf: Any) -> int:
+        view = memoryview(buf).cast("B")
+        self._raw.seek(self._pos)
+        n = self._raw.readinto(view) or 0
+        view[n:] = bytes(len(view) - n)
+        for at, data in self._spilled:  # what went to memory, later writes over earlier ones
+            lo, hi = max(at, self._pos), min(at + len(data), self._pos + len(view))
+            if lo < hi:
+                view[lo - self._pos : hi - self._pos] = data[lo - at : hi - at]
+        if self.error is not None:
+            n = max(min(len(view), self._size - self._pos), 0)
+        self._pos += n
+        return n
+
+    def read(self, size: int = -1) -> bytes:
+        if size < 0:
+            end = self._size if self.error is not None else self._raw.seek(0, os.SEEK_END)
+            size = max(end - self._pos, 0)
+        buf = bytearray(size)
+        return bytes(buf[: self.readinto(buf)])
+
+    def truncate(self, size: int | None = None) -> int:
+        size = self._pos if size is None else size
+        if self.error is None:
+            try:
+                return self._raw.truncate(size)
+            except OSError as exc:
+                self._spill(exc)
+        self._size = size
+        return size
+
+    def flush(self) -> None:
+        pass
 
 
 def _decode_attr(v: Any) -> Any:
@@ -388,6 +473,13 @@ def merge_datasets(paths: Sequence[str | os.PathLike], out_path: str | os.PathLi
 
     Refuses files whose obs/act dims, reward transforms, action scales or info keys differ.
     """
+    return write_dataset(out_path, *merged(paths, out_path))
+
+
+def merged(
+    paths: Sequence[str | os.PathLike], out_path: str | os.PathLike
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], dict[str, Any]]:
+    """What :func:`merge_datasets` writes to ``out_path``, in memory: (arrays, infos, attrs)."""
     if not paths:
         raise CdprlError(f"{out_path}: no input datasets to merge")
     parts = [read_dataset(p) for p in paths]
@@ -430,7 +522,7 @@ def merge_datasets(paths: Sequence[str | os.PathLike], out_path: str | os.PathLi
         "reward_transform": ref.attrs["reward_transform"],
         "action_scale_m": ref.attrs["action_scale_m"],
     }
-    return write_dataset(out_path, arrays, infos, attrs)
+    return arrays, infos, attrs
 
 
 # ------------------------------------------------------------------------------------------ synthetic
