@@ -180,6 +180,7 @@ def _loop_log(path: Path, t_o: int, t_r: float, t_c: float, act_mm: np.ndarray) 
             t_d1, t_d2 = 40 - (2 * (t_o - 1) + t_r), 40 - (2 * (t_o - 1) + t_c)
             head = [k, k + 1, 20 * k + t_o, t_o, t_r, t_c, t_d1, t_d2, 0, 0, *(act_mm[k] * 1e-3)]
             w.writerow(head + [0.0] * (len(LOOP_COLUMNS) - len(head)))
+        f.write(f"# end: complete; rows {len(act_mm)}\n")
     return path
 
 

@@ -3,11 +3,14 @@
 Per episode folder (layout in :mod:`cdprl.lab.recordings`): the Scope log's reference position and the
 Vicon log are matched (:func:`cdprl.hardware.match.match_timelines`: onset c_1 at 0.15 mm, search
 [c_1 - 700 ms, c_1 + 300 ms], 1 s window); an episode whose match fails is listed in the report with the
-reason and left out. So is an episode whose files are missing, truncated, corrupt or binary, or whose
-trajectory is not one of the config's experiment paths: each failure is one row of the report with its
-reason, and the rest build. Below ``lab.min_good_fraction`` good episodes the build fails (after writing
-the report). Transition k of an episode is (s_k, a_k, r_k, s_{k+1}) from the policy-loop log:
-s_k the state the policy saw, a_k the increment sent (in units of the action bound), and eq. (10) in mm,
+reason and left out. So is an episode whose files are missing, truncated, corrupt or binary, whose
+trajectory is not one of the config's experiment paths, or which is not whole (:func:`check_whole`: the
+loop log complete with the planned cycle count, the Scope log covering the planned duration without a gap
+and every PLC time the loop observed, the Vicon log from before the motion onset): each failure is one row
+of the report with its reason, and the rest build. Below ``lab.min_good_fraction`` good episodes the build
+fails (after writing the report). Transition k of an episode is (s_k, a_k, r_k, s_{k+1}) from the
+policy-loop log: s_k the state the policy saw, a_k the increment sent (in units of the action bound),
+and eq. (10) in mm,
 
     r_k = -||p(t_{k+1}) - p_ref(t_{k+1})|| - c ||act_k^exe||^2,
 
@@ -24,6 +27,8 @@ from __future__ import annotations
 import csv
 import io
 import os
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -38,12 +43,22 @@ from cdprl.lab.recordings import (
     LoopLog,
     episode_dirs,
     episode_files,
+    planned_cycles,
     read_loop_log,
 )
 from cdprl.mdp import reward_mm
 from cdprl.rollout import Episode
 
-__all__ = ["REPORT_COLUMNS", "build_dataset", "episode_from_logs", "match_config", "read_matched", "vicon_at"]
+__all__ = [
+    "REPORT_COLUMNS",
+    "build_dataset",
+    "check_whole",
+    "episode_from_logs",
+    "match_config",
+    "planned_episodes",
+    "read_matched",
+    "vicon_at",
+]
 
 REPORT_COLUMNS = (
     "root",
@@ -72,8 +87,9 @@ def match_config(cfg: dict[str, Any]):
     )
 
 
-def read_matched(folder: str | os.PathLike, mcfg):
-    """An episode folder's Scope and Vicon logs and their §4.2 match: (PlcLog, MocapLog, MatchResult)."""
+def read_matched(folder: str | os.PathLike, mcfg, check: Callable[[Any], None] | None = None):
+    """An episode folder's Scope and Vicon logs and their §4.2 match: (PlcLog, MocapLog, MatchResult);
+    ``check(plc)`` runs before the match (it raises on a Scope log not fit to match)."""
     from cdprl.hardware.match import match_timelines
     from cdprl.hardware.replay import read_mocap, read_plc_scope
 
@@ -81,7 +97,61 @@ def read_matched(folder: str | os.PathLike, mcfg):
     plc, mocap = read_plc_scope(d / PLC_FILE), read_mocap(d / MOCAP_FILE)
     if plc.ref_pos_m is None:
         raise CdprlError(f"{d / PLC_FILE}: no GVL_CDPR.aRefPos channels (needed for the match)")
+    if check is not None:
+        check(plc)
     return plc, mocap, match_timelines(plc.t_s, plc.ref_pos_m, mocap.t_s, mocap.position_m, mcfg)
+
+
+def planned_episodes(cfg: dict[str, Any]) -> dict[str, tuple[float, int]]:
+    """Experiment path name -> (planned duration [s] with the rest before and after, policy-loop cycles)."""
+    from cdprl.robot import load_robot
+    from cdprl.trajectory import trajectory_sets
+
+    dt, rest = float(cfg["collect"]["experiment"]["dt_action"]), float(cfg["lab"]["rest_s"])
+    out = {}
+    for name, traj in trajectory_sets(cfg, load_robot(cfg["lab_robot"]), ("experiment",)).items():
+        duration = traj.duration + 2 * max(rest, 0.0)  # cdprl.lab.session.with_rest
+        out[name] = (duration, planned_cycles(duration, dt))
+    return out
+
+
+def check_whole(
+    plc, loop: LoopLog, planned: tuple[float, int], dt_plc: float, name: str, folder: Path
+) -> None:
+    """Raise :class:`CdprlError` naming the file unless the episode's logs are whole: the loop log complete
+    with the planned cycles; the Scope log over the planned duration (within 1.5 sample times), without a
+    gap, nCycle increasing, covering every PLC time the loop observed (``np.interp`` would hold the last
+    value beyond it)."""
+    duration, cycles = planned
+    if loop.status != "complete":
+        raise CdprlError(f"{loop.path}: the policy loop {loop.status} (a partial recording)")
+    if len(loop) != cycles:
+        raise CdprlError(f"{loop.path}: {len(loop)} cycles, planned {cycles} for {name} ({duration:g} s)")
+    scope, t = folder / PLC_FILE, plc.t_s
+    if t.size < 2:
+        raise CdprlError(f"{scope}: {t.size} samples, covers none of the planned {duration:g} s of {name}")
+    dt = np.diff(t)
+    step = float(np.median(dt))
+    if t[-1] - t[0] + 1.5 * step < duration:
+        span = f"{t[-1] - t[0]:.2f} s ({t[0]:.3f} .. {t[-1]:.3f} s, {t.size} samples)"
+        raise CdprlError(f"{scope}: covers {span} of the planned {duration:g} s of {name}: cut short")
+    if (dt > 1.5 * step).any():
+        i = int(np.argmax(dt > 1.5 * step))
+        raise CdprlError(
+            f"{scope}: a gap of {dt[i] * 1e3:.0f} ms after t = {t[i]:.3f} s "
+            f"(sample time {step * 1e3:.0f} ms): rows missing"
+        )
+    if (np.diff(plc.cycle) <= 0).any():
+        i = int(np.argmax(np.diff(plc.cycle) <= 0)) + 1
+        raise CdprlError(f"{scope}: nCycle {plc.cycle[i]} at t = {t[i]:.3f} s after {plc.cycle[i - 1]}")
+    t_loop = loop.cols["plc_cycle"] * dt_plc
+    out = (t_loop < t[0]) | (t_loop > t[-1])
+    if out.any():
+        t_out = float(t_loop[np.argmax(out)])
+        raise CdprlError(
+            f"{scope}: covers {t[0]:.3f} .. {t[-1]:.3f} s, not the PLC time {t_out:.3f} s the policy loop "
+            "observed"
+        )
 
 
 def vicon_at(mocap, match, t_plc_s: np.ndarray) -> np.ndarray:
@@ -110,9 +180,17 @@ def episode_from_logs(plc, mocap, loop: LoopLog, match, dt_plc: float, bound: fl
     p = vicon_at(mocap, match, t)
     bad = np.isnan(p).any(axis=1)
     k0 = int(np.argmin(bad)) if bad.any() else 0  # the Vicon log may start after the Scope log (at rest)
+    vicon = Path(loop.path).parent / MOCAP_FILE
     if bad[k0:].any() or n - k0 < 1:
         k = int(np.flatnonzero(bad[k0:])[0]) + k0 if bad[k0:].any() else k0
-        raise CdprlError(f"no Vicon position at t = {t[k]:.3f} s (PLC clock): occluded or outside the log")
+        raise CdprlError(
+            f"{vicon}: no Vicon position at t = {t[k]:.3f} s (PLC clock): occluded or outside the log"
+        )
+    if k0 and t[k0] > match.c1_s:
+        raise CdprlError(
+            f"{vicon}: the first Vicon position is at t = {t[k0]:.3f} s (PLC clock), after the motion onset "
+            f"at {match.c1_s:.3f} s: the log does not cover the episode"
+        )
     sl = slice(k0, n + 1)
     t, p, p_ref, comp, obs, act = t[sl], p[sl], p_ref[sl], comp[sl], obs[sl], act[k0:n]
     n -= k0
@@ -160,6 +238,7 @@ def build_dataset(
         for folder, traj, rep in episode_dirs(root, check_files=False)
     )
     known = [p["name"] for p in cfg["trajectories"]["experiment"]["paths"]]
+    planned = planned_episodes(cfg)
     folders = [f for _, _, f, _ in found]
     if len(set(folders)) != len(folders):
         raise CdprlError(f"lab dataset: an episode folder name occurs twice in {list(map(str, roots))}")
@@ -170,8 +249,9 @@ def build_dataset(
             if traj not in known:
                 raise CdprlError(f"{d}: trajectory {traj!r} is not an experiment path of the config {known}")
             episode_files(d)
-            plc, mocap, res = read_matched(d, mcfg)
             loop = read_loop_log(d / LOOP_FILE)
+            whole = partial(check_whole, loop=loop, planned=planned[traj], dt_plc=dt, name=traj, folder=d)
+            plc, mocap, res = read_matched(d, mcfg, whole)
         except (CdprlError, OSError, ValueError, KeyError, IndexError) as exc:
             row.update(ok=0, offset_ms="", cost_mm="", transitions=0, reason=_failure(exc))
             rows.append(row)

@@ -29,7 +29,8 @@ import numpy as np
 
 from cdprl.errors import CdprlError
 from cdprl.hardware.interfaces import PlcLog
-from cdprl.hardware.live import CycleRecord, LiveLoop
+from cdprl.hardware.live import LiveLog, LiveLoop
+from cdprl.lab.recordings import planned_cycles
 from cdprl.mdp import PlcObservation
 from cdprl.trajectory import DwellSegment, Trajectory, sample
 
@@ -91,7 +92,7 @@ class Recording:
     name: str
     plc: PlcLog  # PLC clock, every ``scope_every``-th cycle
     mocap: Any  # MocapLog, mocap clock (t = 0 at the first recorded frame)
-    loop: list[CycleRecord]
+    loop: LiveLog  # the policy loop's records and status (complete, or stopped with its reason)
     homing: list[bool]  # per loop record: the decided action completes on a homing part
     true_pose: np.ndarray  # (N, 6) plant pose at the Scope samples (emulation only; never in a real log)
     meta: dict[str, Any]
@@ -139,7 +140,7 @@ def run_episode(
         policy_time_s=timing.policy_ms * 1e-3,
         plc_cycle0=0,
     )
-    n_cycles = int(round(traj.duration / timing.dt_action)) - 2
+    n_cycles = planned_cycles(traj.duration, timing.dt_action)
     log = loop.run(n_cycles)
     if log.stopped:
         raise CdprlError(f"{traj.name}: the policy loop stopped: {log.stop_reason}")
@@ -160,7 +161,7 @@ def run_episode(
         name=traj.name,
         plc=plc_log,
         mocap=mocap.log(),
-        loop=log.records,
+        loop=log,
         homing=obs.homing_log[: len(log.records)],
         true_pose=poses[keep],
         meta={"phase_cycles": phase, "wall_ads_s": latent.wall_s, "overruns": loop.overruns},
