@@ -20,7 +20,7 @@ PARTIAL ?=
 ADOPT ?=
 ADOPT_DESIGN ?=
 
-.PHONY: env reproduce record record-continue record-save quick ci-run test lint format bench bless clean
+.PHONY: env reproduce record record-continue record-save quick ci-run test probes lint format bench bless clean
 
 env: $(STAMP)
 
@@ -68,6 +68,9 @@ quick: env
 
 test: env
 	$(BIN)/python -m pytest -q
+
+probes: env  # README "Reliability": the probes table, generated from tests/probes.py and the probe tests
+	$(BIN)/python tests/probes.py --write
 
 lint: env
 	$(BIN)/ruff check src tests
