@@ -196,8 +196,10 @@ def test_safety_guard_rules():
     assert g.counters.invalid == 2 and g.counters.hold_reasons == {"invalid action": 2}
     g.stop("link dropped")
     assert g.filter(np.full(3, 1e-4))[1] == ("stopped",) and g.stop_reason == "link dropped"
-    with pytest.raises(ValueError):
+    with pytest.raises(SafetyError, match=r"max_step_m 1 m is above the PLC program's 0\.0003 m"):
         SafetyLimits(max_step_m=1.0, max_cum_m=0.1)
+    with pytest.raises(SafetyError, match=r"max_step_m 0\.0003 m is above max_cum_m 0\.0001 m"):
+        SafetyLimits(max_step_m=0.3e-3, max_cum_m=0.1e-3)
     with pytest.raises(SafetyError, match=r"\['GVL.x'\]"):
         AllowList({"GVL_CDPR.aComp"}).check(["GVL_CDPR.aComp", "GVL.x"])
 

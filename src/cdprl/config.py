@@ -55,6 +55,11 @@ __all__ = [
 
 _MAX_MSG = 240
 
+#: The PLC program's per-action compensation limit, m per axis (``cdprl.hardware.safety.PLC_LIMITS``, paper
+#: §3.4): the upper bound of ``mdp.action_bound_m``, which may only lower it. A copy, not an import, so the
+#: hardware package stays out of the code dependencies of every rule; a test holds the two equal.
+PLC_MAX_STEP_M = 0.3e-3
+
 
 class ConfigError(CdprlError, ValueError):
     """The configuration is malformed: unknown key, wrong type, out of range, inconsistent.
@@ -386,6 +391,14 @@ def check_consistency(cfg: dict[str, Any], source: str = "config") -> None:
     bad = _non_finite(cfg)
     if bad:
         fail(bad[0], f"{bad[1]} is not a finite number")
+
+    bound = (cfg.get("mdp") or {}).get("action_bound_m")
+    if bound is not None and bound > PLC_MAX_STEP_M:
+        fail(
+            "mdp.action_bound_m",
+            f"{bound:g} m is above {PLC_MAX_STEP_M:g} m, the PLC program's per-action limit "
+            f"({PLC_MAX_STEP_M * 1e3:g} mm per axis); the config may only lower it",
+        )
 
     col = cfg.get("collect")
     if col is not None:

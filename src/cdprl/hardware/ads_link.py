@@ -101,8 +101,9 @@ class AdsPlcLink:
     to the fixed allow-list (``GVL_CDPR.aComp``, ``GVL_CDPR.nSeq``, or the aliases ``write_aliases`` gives
     for these two roles: ``{"comp": ..., "seq": ...}``); anything else raises ``SafetyError`` before any ADS
     call. Every written value is checked: the increment must be 3 finite values and is clipped to
-    ``limits.max_step_m`` per axis, the sequence number must be a UDINT, and both travel together in one sum
-    write (a sequence number alone would make the PLC latch a stale increment).
+    ``limits.max_step_m`` per axis (``limits``: the host's :class:`SafetyLimits`, the PLC's own limits or
+    lower, never above), the sequence number must be a UDINT, and both travel together in one sum write (a
+    sequence number alone would make the PLC latch a stale increment).
     """
 
     def __init__(

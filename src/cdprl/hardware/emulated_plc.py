@@ -20,13 +20,16 @@ PLC program contract (what the real TwinCAT program must do the same way), each 
      the new increment starts in this cycle;
 2. segment i = 1..20 of the running increment: compensation = act_cum + act_t * i / 20 (eq. 16-17); after
    the 20th segment act_t is folded into act_cum;
-3. step the plant (``PlantStepper.step(t, compensation)``), publish ``aRefLen``, ``aEncLen``,
+3. the window interlock (below) on the compensation;
+4. step the plant (``PlantStepper.step(t, compensation)``), publish ``aRefLen``, ``aEncLen``,
    ``aTension``, ``aRefPos``, ``aCompCum``, ``fPlcTime`` and ``nCycle``.
 
 No new ``nSeq`` = no new increment: the PLC holds the compensation it has.
 
 Interlocks (the PLC enforces the compensation limits itself; the host's :class:`SafetyGuard` is a second
-line, never the only one). With ``limits`` = :class:`SafetyLimits` (max_step, max_cum), in step 1:
+line, never the only one). The limits are the program's constants, :data:`PLC_LIMITS` (max_step 0.3 mm,
+max_window 0.6 mm, max_cum 30 mm per axis); nothing the host writes and no config value changes them
+(``limits`` may only make a stricter program). In step 1:
 
 * a latched ``aComp`` that is not finite is refused: nothing of it is applied (``nSeqAck`` still follows
   ``nSeq``, so the host sees the command was processed), counted in ``rejected``;
@@ -36,6 +39,14 @@ line, never the only one). With ``limits`` = :class:`SafetyLimits` (max_step, ma
   tolerance for the m/mm rounding), counted in ``clamped``; a PLC already beyond the bound only moves back;
 * ``aComp`` is reset to 0 once latched (the PLC consumes it), so a new ``nSeq`` written alone applies
   nothing instead of repeating the previous increment.
+
+In step 3, in every latch mode and whoever writes: the compensation of a cycle differs by at most
+max_window from that of each of the 20 cycles before it (40 ms; 1 nm tolerance). A compensation beyond is
+cut to the nearest allowed value and the rest of the running increment is dropped (act_cum := that value),
+counted in ``window_clipped``; the host sees it in ``aCompCum``. Without this a client bumping ``nSeq``
+every 2 ms moved 6 mm per 40 ms in the ``immediate`` latch. An honest host (one command of at most max_step
+per action cycle, ADS times below one action cycle) never meets it: at most two of its commands start
+within 40 ms, so the compensation moves at most 2 x max_step there, and its commands run unchanged.
 """
 
 from __future__ import annotations
@@ -51,7 +62,7 @@ import numpy as np
 
 from cdprl.hardware.ads_link import ADSIGRP_SYM_VALBYHND, decode, encode
 from cdprl.hardware.interfaces import Clock, PlantStepper, PlcLog, SystemClock
-from cdprl.hardware.safety import SYNC_TOL_M, SafetyLimits
+from cdprl.hardware.safety import PLC_LIMITS, SYNC_TOL_M, PlcLimits
 from cdprl.hardware.symbols import PlcSymbols, SymbolSpec
 
 ADSERR_DEVICE_SYMBOLNOTFOUND = 1808
@@ -133,16 +144,18 @@ class EmulatedPlc:
         observers: tuple[Callable[[float, np.ndarray], None], ...] = (),
         record: bool = True,
         latch: str = "immediate",
-        limits: SafetyLimits | None = None,
+        limits: PlcLimits | None = None,
     ) -> None:
         if host not in ("127.0.0.1", "localhost"):
             raise ValueError("the emulated PLC serves loopback only")
         if latch not in ("immediate", "boundary"):
             raise ValueError("latch must be 'immediate' or 'boundary'")
         self.latch = latch
-        self.limits = limits or SafetyLimits()
+        self.limits = limits or PLC_LIMITS
+        self.limits.check_within(PLC_LIMITS)
         self.rejected = 0  # latched commands refused (non-finite aComp)
         self.clamped = 0  # increments reduced to keep the cumulative compensation within max_cum
+        self.window_clipped = 0  # cycles whose compensation the window interlock cut (step 3)
         self.stepper, self.symbols = stepper, symbols or PlcSymbols()
         self.dt_s = float(stepper.dt_s)
         self.host, self._port, self.realtime = host, port, realtime
@@ -159,6 +172,7 @@ class EmulatedPlc:
         self._seg = 0
         self._last_seq = 0
         self._pending: np.ndarray | None = None
+        self._win = np.zeros((segments, 3))  # compensation of the last `segments` cycles (ring, by cycle)
         self._unpublished: tuple[Any, np.ndarray, float, int] | None = None  # (out, comp, t, cycle)
         self._hist: list[tuple] = []
         self._server: Any = None
@@ -228,6 +242,7 @@ class EmulatedPlc:
             self.stepper, self.observers = stepper, observers
             self.cycle, self._seg, self._pending, self._unpublished = 0, 0, None, None
             self._cum, self._inc = np.zeros(3), np.zeros(3)
+            self._win = np.zeros((self.segments, 3))
             self._hist = []
         self.run_cycles(1)
 
@@ -329,6 +344,17 @@ class EmulatedPlc:
         )
         return np.where(over, back, inc)
 
+    def _windowed(self, comp: np.ndarray) -> np.ndarray:
+        """``comp`` within max_window of the compensation of each of the last ``segments`` cycles; a cut
+        ends the running increment there (its rest is dropped). Call under the lock."""
+        w, lim = self._win, self.limits.max_window_m
+        if np.abs(comp - w).max() <= lim + SYNC_TOL_M:  # 1 nm tolerance for rounding
+            return comp
+        self.window_clipped += 1
+        comp = np.clip(comp, w.max(axis=0) - lim, w.min(axis=0) + lim)
+        self._cum, self._inc, self._seg = comp, np.zeros(3), 0
+        return comp
+
     def run_cycles(self, n: int) -> None:
         """Run ``n`` PLC cycles now (each under the ADS lock).
 
@@ -354,9 +380,10 @@ class EmulatedPlc:
                     # at a boundary the running increment has finished (folded after its 20th segment)
                     self._inc, self._seg, self._pending = self._bounded(self._pending), 0, None
                 self._seg = min(self._seg + 1, self.segments)
-                comp = self._cum + self._inc * (self._seg / self.segments)
+                comp = self._windowed(self._cum + self._inc * (self._seg / self.segments))
                 if self._seg == self.segments:
                     self._cum, self._inc, self._seg = comp, np.zeros(3), 0
+                self._win[self.cycle % self.segments] = comp
                 self.cycle += 1
                 t = self.cycle * self.dt_s
                 out = self.stepper.step(t, comp)

@@ -8,13 +8,15 @@ Per action cycle k (scheduled at t0 + k * period on the injected clock):
    the cycle holds (zero increment) and counts it; a late result is discarded, and while the worker is
    still busy later cycles hold too. With ``policy_time_s`` set (the lock-stepped emulated lab,
    :mod:`cdprl.hardware.lockstep`) the policy runs inline and the clock advances by that modelled time;
-3. :class:`SafetyGuard` clips the action (0.3 mm per axis, cumulative bound on the PLC's own ``aCompCum``:
-   taken at the first read and checked at every read, see :meth:`SafetyGuard.observe`);
+3. :class:`SafetyGuard` clips the action (its per-action limit; the cumulative bound on the PLC's own
+   ``aCompCum``: taken at the first read and checked at every read, see :meth:`SafetyGuard.observe`);
 4. one :meth:`PlcLink.write_compensation` with a new sequence number.
 
 One loop per PLC: :meth:`LiveLoop.run` holds a host lock on the link's target (:class:`PlcLock`) and a
 second loop on the same PLC is refused. A PLC that publishes no ``aCompCum`` is refused too (safe stop).
-:class:`LiveSettings` reads the ``lab.live`` config section (target, deadline) and builds the link and loop.
+:class:`LiveSettings` reads the ``lab.live`` config section (target, deadline) and builds the link and loop;
+their per-action clip is ``mdp.action_bound_m``, which may only lower the PLC's own 0.3 mm
+(:data:`~cdprl.hardware.safety.PLC_LIMITS`): a larger value is one :class:`CdprlError` line, before any link.
 
 A link failure (ADS error or timeout) in 2. or 4. ends the run in a safe stop: the guard stops, one
 best-effort zero increment is sent, and no command is retried (increment and sequence number travel in
@@ -42,7 +44,7 @@ import numpy as np
 from cdprl.errors import CdprlError
 from cdprl.hardware.ads_link import PlcLinkError
 from cdprl.hardware.interfaces import Clock, PlcLink, PlcSample, SystemClock
-from cdprl.hardware.safety import PlcLock, SafetyError, SafetyGuard, SafetyLimits
+from cdprl.hardware.safety import PLC_LIMITS, PlcLock, SafetyError, SafetyGuard, SafetyLimits, host_limits
 
 Policy = Callable[[np.ndarray], np.ndarray]
 # (sample now, the previous cycle's sample or None, the increment written last [m]) -> state (30,):
@@ -290,7 +292,8 @@ def _target(link: Any) -> str:
 
 @dataclass(frozen=True)
 class LiveSettings:
-    """The ``lab.live`` config section: the PLC's AMS NetId, host and ADS port, and the policy deadline."""
+    """The ``lab.live`` config section: the PLC's AMS NetId, host and ADS port, and the policy deadline;
+    ``max_step_m`` (``mdp.action_bound_m``) is the host's per-action clip, at most the PLC's."""
 
     ams_net_id: str
     host: str
@@ -298,12 +301,16 @@ class LiveSettings:
     deadline_ms: float
     period_s: float = 0.040
     plc_dt_s: float = 0.002
-    max_step_m: float = 0.3e-3
+    max_step_m: float = PLC_LIMITS.max_step_m
+
+    def __post_init__(self) -> None:
+        SafetyLimits(max_step_m=self.max_step_m)  # SafetyError above the PLC's limit
 
     @classmethod
     def from_config(cls, cfg: dict[str, Any], source: str = "config") -> LiveSettings:
         """Validated settings; a one-line ``CdprlError`` naming the ``lab.live`` key otherwise."""
         live, c = cfg["lab"]["live"], cfg["collect"]["experiment"]
+        step = host_limits(cfg["mdp"]["action_bound_m"], source).max_step_m
         period_ms = float(c["dt_action"]) * 1e3
         for key in ("ams_net_id", "host"):
             if not str(live[key]).strip():
@@ -321,7 +328,7 @@ class LiveSettings:
             deadline_ms=d,
             period_s=float(c["dt_action"]),
             plc_dt_s=float(c["dt_plc"]),
-            max_step_m=float(cfg["mdp"]["action_bound_m"]),
+            max_step_m=step,
         )
 
     def link(self, **kw: Any) -> Any:

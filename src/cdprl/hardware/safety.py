@@ -1,15 +1,21 @@
-"""Safety rules of the live path (host side; the PLC program enforces the same limits itself, see
-:mod:`cdprl.hardware.emulated_plc`).
+"""Safety rules of the live path: the PLC program's own limits and the host's second line.
 
+* :data:`PLC_LIMITS` — the compensation limits of the PLC program (:class:`PlcLimits`), its constants:
+  0.3 mm per axis per action (paper §3.4, |act| < 0.3 mm), 0.6 mm per axis in any 40 ms (two actions: with
+  the timing adjustment off a command latches on arrival, and the ADS jitter can put two commands of one
+  per action cycle into one 40 ms window) and 30 mm per axis cumulative (0.02 x 1.5 m, the largest act_cum
+  of eq. 15). The PLC enforces them whatever the host writes (:mod:`cdprl.hardware.emulated_plc`); no
+  config value reaches them: ``mdp.action_bound_m`` may only lower the host's limits
+  (:func:`host_limits`), and a value above 0.3 mm is a config error.
 * :class:`AllowList` — the live adapter writes only the compensation symbols: ``GVL_CDPR.aComp``,
   ``GVL_CDPR.nSeq`` or an alias configured for exactly these two roles (:data:`WRITABLE`); the list is fixed
   here, never derived from a symbol map, so a remapped map cannot make a state symbol writable. Anything else
   raises :class:`SafetyError` before the link is touched.
-* :class:`SafetyGuard` — every compensation increment is clipped to the hardware limit (|act| < 0.3 mm per
-  axis per action, paper §3.4) and the cumulative compensation to a configured bound (default 30 mm, the
-  largest act_cum eq. 15 produces: 0.02 x 1.5 m); a NaN/inf action is replaced by a hold; a missed deadline
-  or a dropped link holds the last safe command (zero increment) and the guard records why.
-  The cumulative bound is kept on the PLC's own state: :meth:`SafetyGuard.sync` takes the PLC's
+* :class:`SafetyLimits` — the host's limits (per action, cumulative): the PLC's or lower, never above.
+* :class:`SafetyGuard` — every compensation increment is clipped to the host's per-action limit and the
+  cumulative compensation to its cumulative limit (default: the PLC's); a NaN/inf action is replaced by a
+  hold; a missed deadline or a dropped link holds the last safe command (zero increment) and the guard
+  records why. The cumulative bound is kept on the PLC's own state: :meth:`SafetyGuard.sync` takes the PLC's
   ``aCompCum`` at connect, and :meth:`SafetyGuard.observe` checks it every cycle against what the host
   wrote; a PLC value the host's record cannot explain (another writer, a PLC restart, a replaced command)
   re-anchors the bound on the PLC's value, with the last increment counted as possibly still to come.
@@ -82,15 +88,68 @@ class AllowList:
 
 
 @dataclass(frozen=True)
-class SafetyLimits:
-    """Hardware limits of the compensation command."""
+class PlcLimits:
+    """Compensation limits of a PLC program, per axis, m: what the PLC itself never lets through."""
 
-    max_step_m: float = 0.3e-3  # per axis per action (paper: |act| < 0.3 mm)
-    max_cum_m: float = 30e-3  # per axis, cumulative
+    max_step_m: float  # one latched increment (aComp)
+    max_window_m: float  # change of the applied compensation between two cycles at most 40 ms apart
+    max_cum_m: float  # the applied compensation (aCompCum)
 
     def __post_init__(self) -> None:
-        if not (0 < self.max_step_m <= self.max_cum_m):
-            raise ValueError("need 0 < max_step_m <= max_cum_m")
+        if not (0 < self.max_step_m <= self.max_window_m <= self.max_cum_m):  # NaN fails too
+            raise SafetyError(f"PLC limits {self}: need 0 < max_step_m <= max_window_m <= max_cum_m")
+
+    def check_within(self, other: PlcLimits) -> None:
+        """Raise :class:`SafetyError` unless each limit is at most ``other``'s (a program may be stricter)."""
+        for name in ("max_step_m", "max_window_m", "max_cum_m"):
+            if getattr(self, name) > getattr(other, name):
+                raise SafetyError(
+                    f"PLC limits: {name} {getattr(self, name):g} m is above the PLC program's "
+                    f"{getattr(other, name):g} m; limits can only be lowered"
+                )
+
+
+#: The PLC program's constants (paper §3.4; the window: two actions, see the module docstring).
+PLC_LIMITS = PlcLimits(max_step_m=0.3e-3, max_window_m=0.6e-3, max_cum_m=30e-3)
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """The host's limits of the compensation command, per axis, m: the PLC's (:data:`PLC_LIMITS`) or lower."""
+
+    max_step_m: float = PLC_LIMITS.max_step_m  # per action
+    max_cum_m: float = PLC_LIMITS.max_cum_m  # cumulative
+
+    def __post_init__(self) -> None:
+        for name, plc in (("max_step_m", PLC_LIMITS.max_step_m), ("max_cum_m", PLC_LIMITS.max_cum_m)):
+            v = getattr(self, name)
+            if not v > 0:  # NaN fails too
+                raise SafetyError(f"host safety limits: {name} {v!r} m must be > 0")
+            if v > plc:
+                raise SafetyError(
+                    f"host safety limits: {name} {v:g} m is above the PLC program's {plc:g} m; "
+                    "the host may only lower the PLC's limits"
+                )
+        if self.max_step_m > self.max_cum_m:
+            raise SafetyError(
+                f"host safety limits: max_step_m {self.max_step_m:g} m is above "
+                f"max_cum_m {self.max_cum_m:g} m"
+            )
+
+
+def host_limits(action_bound_m: float, source: str = "config") -> SafetyLimits:
+    """The host's limits for the config's ``mdp.action_bound_m`` (m per axis per action), which may only
+    lower the PLC's per-action limit; a one-line :class:`SafetyError` naming ``source`` and the key otherwise.
+    """
+    b, plc = float(action_bound_m), PLC_LIMITS.max_step_m
+    if not 0 < b <= plc:  # NaN fails too
+        raise SafetyError(
+            f"{source}: mdp.action_bound_m: {b:g} m is above {plc:g} m, the PLC program's per-action "
+            f"limit ({plc * 1e3:g} mm per axis); the config may only lower it"
+            if b > plc
+            else f"{source}: mdp.action_bound_m: {b!r} m must be in (0, {plc:g}] m"
+        )
+    return SafetyLimits(max_step_m=b)
 
 
 @dataclass

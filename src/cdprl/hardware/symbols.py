@@ -16,7 +16,9 @@ The PLC program (TwinCAT 3, 2 ms task) is expected to declare, in ``GVL_CDPR``::
     nSeq     : UDINT;                  // sequence number of aComp; a change latches it         (host writes)
 
 The host may write ``aComp`` and ``nSeq`` only (:data:`cdprl.hardware.safety.WRITABLE`), both in one sum
-write; the PLC's own checks of these values are listed in :mod:`cdprl.hardware.emulated_plc`.
+write; the PLC's own checks of these values are listed in :mod:`cdprl.hardware.emulated_plc`, against the
+program's constant limits :data:`cdprl.hardware.safety.PLC_LIMITS` (per action 0.3 mm, per 40 ms 0.6 mm,
+cumulative 30 mm; per axis), which nothing the host writes can change.
 
 Lengths are in mm on the PLC (TwinCAT motion convention); ``length_unit_m`` converts at the boundary.
 Scope View records array elements under their SymbolName with 1-based indices, e.g.

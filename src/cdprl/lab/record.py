@@ -4,6 +4,10 @@ Five paths x ``collect.experiment.repeats`` episodes under eq. (15), each run th
 loopback ADS (:mod:`cdprl.lab.session`) and written in the recording layout of :mod:`cdprl.lab.recordings`.
 Episode e = (path i, repeat j) draws everything from SeedSequence([collect.seed, 2, i, j]) (behaviour,
 ADS times, Vicon start and noise, sensor noise), so shards do not change the data.
+
+Limits: the emulated PLC runs with its program's own :data:`~cdprl.hardware.safety.PLC_LIMITS`; the
+config's ``mdp.action_bound_m`` sets the host's per-action clip (guard and link) and may only lower the
+PLC's 0.3 mm: a larger value is one :class:`CdprlError` line before the PLC starts.
 """
 
 from __future__ import annotations
@@ -48,16 +52,18 @@ class LabContext:
 
     @classmethod
     def from_config(cls, cfg: dict[str, Any], payload_rel: float | None = None) -> LabContext:
-        """``payload_rel`` replaces the lab robot's ``reality.payload.rel`` in the plant only."""
+        """``payload_rel`` replaces the lab robot's ``reality.payload.rel`` in the plant only; a
+        ``mdp.action_bound_m`` above the PLC's per-action limit is refused first."""
+        from cdprl.hardware.safety import host_limits
         from cdprl.reality import true_model
         from cdprl.robot import load_robot
         from cdprl.trajectory import trajectory_sets
 
+        bound = host_limits(cfg["mdp"]["action_bound_m"]).max_step_m
         robot = load_robot(cfg["lab_robot"])
         truth = true_model(robot, enabled=bool(cfg["plant"]["reality"]), payload_rel=payload_rel)
         sets = trajectory_sets(cfg, robot, ("experiment", "test"))
-        timing, bound = LabTiming.from_config(cfg), float(cfg["mdp"]["action_bound_m"])
-        return cls(cfg, robot, truth, timing, bound, sets)
+        return cls(cfg, robot, truth, LabTiming.from_config(cfg), bound, sets)
 
     def trajectory(self, name: str):
         """Trajectory ``name`` with the rest phases the logs cover."""
@@ -88,7 +94,9 @@ class LabContext:
         policy_factory: Callable[[PlcObservation], Callable[[np.ndarray], np.ndarray]],
         seq: np.random.SeedSequence,
     ) -> Recording:
-        """One episode of trajectory ``name`` (with its rest phases) under ``controller`` + policy."""
+        """One episode of trajectory ``name`` (with its rest phases) under ``controller`` + policy, on the
+        plant ``plant.mode`` names (elastic cables, or ANCF cables: :func:`cdprl.collect.plant_class`)."""
+        from cdprl.collect import plant_class
         from cdprl.hardware.plant_stepper import ExudynStepper
 
         s_plant, s_link, s_mocap = seq.spawn(3)
@@ -100,6 +108,7 @@ class LabContext:
             controller,
             self.timing.dt_plc,
             seed=int(s_plant.generate_state(1)[0]),
+            plant_cls=plant_class(self.cfg),
         )
         mocap = self.mocap(np.random.default_rng(s_mocap))
         return run_episode(
@@ -119,12 +128,12 @@ class LabContext:
         """A started emulated PLC (lock-stepped) and an open ADS link to it, both closed on exit."""
         from cdprl.hardware.ads_link import AdsPlcLink
         from cdprl.hardware.emulated_plc import EmulatedPlc
-        from cdprl.hardware.safety import SafetyLimits
+        from cdprl.hardware.safety import host_limits
 
         latch = "boundary" if self.timing.adjustment else "immediate"
         idle = _IdlePlant(self.timing.dt_plc, self.robot.n_cables)
-        limits = SafetyLimits(max_step_m=self.bound)
-        plc = EmulatedPlc(idle, realtime=False, segments=self.timing.segments, latch=latch, limits=limits)
+        limits = host_limits(self.bound)  # the host's clip; the PLC keeps its program's own limits
+        plc = EmulatedPlc(idle, realtime=False, segments=self.timing.segments, latch=latch)
         with plc, AdsPlcLink(plc.net_id, plc.ip, timeout_ms=1000, limits=limits) as link:
             yield plc, link
 
