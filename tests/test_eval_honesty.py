@@ -310,7 +310,7 @@ def test_lab_table_and_claims_with_a_terminated_drl_run(tmp_path):
     assert d.text().endswith("(1/3 terminated)")
     c2, c3 = claim_c2(cells), claim_c3(cells)
     assert c2.verdict == c3.verdict == "NOT REPRODUCED"
-    assert len(c2.terminated) == len(c2.checks) == 4 and len(c3.terminated) == 3
+    assert len(c2.terminated) == len(c2.checks) == 4 and len(c3.terminated) == 4  # 3 axes + the gate
     assert all("drl on test_line 1/3: seed 2: policy loop stopped" in t for t in c2.terminated.values())
     ok = claim_c2(lab_table(load_lab_metrics(paths[:-1])))  # the same runs without the terminated one
     assert ok.verdict == "REPRODUCED" and not ok.terminated

@@ -224,35 +224,41 @@ def test_claim_g_known_ratios():
         [
             ("sim", "open_loop", None, 0, "a", 0.0, 4.0, False),
             ("sim", "open_loop", None, 0, "b", 0.0, 6.0, False),
-            ("sim", "drl", "linear", 0, "a", 0.0, 5.0, False),
-            ("sim", "drl", "linear", 1, "b", 0.0, 7.0, False),  # held-out ratio 6 / 5 = 1.2
-            ("sim", "drl", "circular", 0, "a", 0.0, 8.0, False),  # 8 / 5 = 1.6
-            ("sim", "drl", "combined", 0, "a", 0.0, 5.0, False),
-            ("sim", "drl", "combined", 0, "b", 0.0, 5.0, True),  # finished ratio 1.0, but one terminated
+            ("sim", "drl", "linear", 0, "a", 0.0, 3.99, False),
+            ("sim", "drl", "linear", 1, "b", 0.0, 4.01, False),  # held-out ratio 4 / 5 = 0.8, CI to 0.825
+            ("sim", "drl", "circular", 0, "a", 0.0, 3.0, False),  # 3 / 5 = 0.6: beats open loop
+            ("sim", "drl", "combined", 0, "a", 0.0, 4.0, False),
+            ("sim", "drl", "combined", 0, "b", 0.0, 4.0, True),  # finished ratio 0.8, but one terminated
         ]
     )
     ev = [
         {"label": "open_loop", "end_mm": 10.0},
-        {"label": "linear", "end_mm": 11.5},  # reference ratio 1.15: 1.2 <= 1.25 holds
-        {"label": "circular", "end_mm": 14.0},  # 1.4: 1.6 > 1.5 fails
-        {"label": "combined", "end_mm": 10.0},
+        {"label": "linear", "end_mm": 7.5},  # reference ratio 0.75: 0.8 <= 0.85 holds
+        {"label": "circular", "end_mm": 4.0},  # 0.4: 0.6 > 0.5 fails
+        {"label": "combined", "end_mm": 8.0},
     ]
     claim, md = g.claim_g(gen, ev, [], margin=0.1)
     res = {n: ok for n, ok, _ in claim.checks}
     assert res == {"sim: drl_circular": False, "sim: drl_combined": False, "sim: drl_linear": True}
     assert claim.verdict == "DOES NOT HOLD"
+    assert "sim: drl_combined" in claim.terminated and "sim: drl_linear" not in claim.terminated
     assert any(
-        line.startswith("| sim | drl_linear | 6 | 1.2 | 0/2 | 11.5 | 1.15 | validation |") for line in md
+        line.startswith("| sim | drl_linear | 4 | 0.8 | 0/2 | 7.5 | 0.75 | validation | 0.825 | 0/1 |")
+        for line in md
     )
     lab = _rows(
         [
             ("lab", "open_loop", None, 0, "a", 0.0, 10.0, False),
-            ("lab", "drl", "experiment", 0, "a", 0.0, 12.0, False),
+            ("lab", "drl", "experiment", 0, "a", 0.0, 9.0, False),
         ]
     )
-    metrics = [{"controller": "open_loop", "end_mm": 15.0}, {"controller": "drl", "end_mm": 18.0}]
+    metrics = [{"controller": "open_loop", "end_mm": 15.0}, {"controller": "drl", "end_mm": 13.5}]
     claim, _ = g.claim_g(lab, [], metrics)
     assert claim.verdict == "HOLDS" and [n for n, *_ in claim.checks] == ["lab: drl_experiment"]
+    # worse than open loop on both sets: the ratio equals the reference (1.2), but DRL never beat open loop
+    worse = [{**r, "end_mm": 12.0} if r["controller"] == "drl" else r for r in lab]
+    metrics[1]["end_mm"] = 18.0
+    assert g.claim_g(worse, [], metrics)[0].verdict == "DOES NOT HOLD"
 
 
 def test_figure_data_and_render(tmp_path):

@@ -106,7 +106,7 @@ def test_claim_c1_reproduced_and_not(outdir):
     cells = results_table(load_eval_rows(sorted((outdir / "sim/eval").glob("*.csv"))))
     c1 = claim_c1(cells, close_frac=0.2)
     assert c1.verdict == "REPRODUCED", c1.checks
-    assert len(c1.checks) == 6
+    assert len(c1.checks) == 8  # (a), (b), (c) and (d) on each kind
     worse = [
         ResultCell(
             c.controller, c.kind, c.metric, c.n_seeds, c.mean * (3 if c.controller == "linear" else 1), c.ci95

@@ -569,51 +569,110 @@ def _ratios(means: dict[str, tuple[float, int, int]]) -> dict[str, tuple[float, 
     return {k: (m / ol if ol > 0 else float("nan"), n, t) for k, (m, n, t) in means.items()}
 
 
+def _ratio_hi(rows: Sequence[dict[str, Any]], branch: str, lbl: str, ratio: float, ol: float) -> float:
+    """Upper 95 % bound of ``lbl``'s held-out ratio ``ratio``: plus the Student-t half-width over seeds of
+    the per-seed ratios (each seed's mean end_mm over its finished runs / open loop's mean ``ol`` [mm]);
+    the ratio itself with one seed; NaN without finished runs or a positive open-loop mean."""
+    from cdprl.tables import ci95
+
+    per: dict[int, list[float]] = {}
+    for r in rows:
+        if r["branch"] == branch and label(r) == lbl and not r["terminated"]:
+            per.setdefault(r["seed"], []).append(float(r["end_mm"]))
+    if not per or not ol > 0:
+        return float("nan")
+    half = ci95(np.array([np.mean(v) / ol for v in per.values()]))
+    return ratio + (0.0 if math.isnan(half) else half)
+
+
+def _reference(
+    runs: Sequence[tuple[str, float, bool, str]],
+) -> tuple[dict[str, tuple[float, int, int]], dict[str, list[str]]]:
+    """From (label, end_mm, terminated, where and why) runs: label -> (mean end_mm of the finished runs
+    [mm], n runs, n terminated) and label -> the terminated runs' lines. A terminated run is a failure:
+    counted, never averaged (whatever number it holds)."""
+    done: dict[str, list[float]] = {}
+    count: dict[str, list[int]] = {}
+    dead: dict[str, list[str]] = {}
+    for lbl, end, term, why in runs:
+        c = count.setdefault(lbl, [0, 0])
+        c[0] += 1
+        if term:
+            c[1] += 1
+            dead.setdefault(lbl, []).append(why)
+        else:
+            done.setdefault(lbl, []).append(end)
+    means = {k: (float(np.mean(done[k])) if k in done else float("nan"), n, t) for k, (n, t) in count.items()}
+    return means, dead
+
+
 def claim_g(
     gen_rows: Sequence[dict[str, Any]],
     sim_eval_rows: Sequence[dict[str, Any]] = (),
     lab_metrics: Sequence[dict[str, Any]] = (),
     margin: float = 0.1,
 ):
-    """Claim G: over the held-out trajectories and payloads, each DRL controller's mean end-point error
-    relative to open loop's is no worse than on the test line (lab) or the validation trajectories (sim)
-    plus ``margin``. Returns (Claim, Markdown lines with every controller's ratios)."""
+    """Claim G: over the held-out trajectories and payloads, each DRL controller beats open loop (its
+    end-error ratio to open loop's below 1 with its 95 % CI over seeds) and that ratio is no worse than on
+    the test line (lab) or the validation trajectories (sim) plus ``margin``. Terminated runs, held-out or
+    reference, fail the controller's check (a no-op, constant or NaN policy fails it too: a tie with open
+    loop is no win, NaN compares false). Returns (Claim, Markdown lines with every controller's ratios)."""
     from cdprl.tables import Claim
 
     claim = Claim(
         "G",
-        "without retraining, on held-out trajectories and payloads, the DRL/open-loop end-error ratio is no "
-        f"worse than on the test line (lab) or the validation trajectories (sim) plus {margin:g}",
+        "without retraining, on held-out trajectories and payloads, the DRL controller beats open loop and "
+        "its DRL/open-loop end-error ratio is no worse than on the test line (lab) or the validation "
+        f"trajectories (sim) plus {margin:g}",
         [
             "ratio = a controller's mean end_mm over its finished runs / open loop's mean end_mm over its "
             "finished runs, on the same set (held-out: all trajectories, payloads and seeds)",
-            f"each DRL controller: held-out ratio <= reference ratio + {margin:g}, and none of its "
-            "held-out runs terminated",
+            "each DRL controller beats open loop on the held-out set: the ratio plus its 95 % CI half-width "
+            "over seeds (Student t, per-seed ratios; one seed: the ratio) below 1",
+            f"each DRL controller: held-out ratio <= reference ratio + {margin:g}",
+            "none of its held-out or reference runs terminated (a terminated run is a failure, never "
+            "averaged)",
         ],
         words=("HOLDS", "DOES NOT HOLD"),
     )
     gen = {b: {} for b in BRANCHES}
     for (b, lbl), v in aggregate(gen_rows, ()).items():
         gen[b][lbl] = v
-    ref: dict[str, dict[str, tuple[float, int, int]]] = {"lab": {}, "sim": {}}
-    sim_by: dict[str, list[float]] = {}
-    for r in sim_eval_rows:
-        lbl = r["label"] if r["label"] in _ORDER else f"drl_{r['label']}"
-        sim_by.setdefault(lbl, []).append(float(r["end_mm"]))
-    ref["sim"] = {k: (float(np.mean(v)), len(v), 0) for k, v in sim_by.items()}
-    lab_by: dict[str, list[float]] = {}
-    for m in lab_metrics:
-        lbl = "drl_experiment" if m["controller"] == "drl" else m["controller"]
-        lab_by.setdefault(lbl, []).append(float(m["end_mm"]))
-    ref["lab"] = {k: (float(np.mean(v)), len(v), 0) for k, v in lab_by.items()}
+    gen_dead: dict[tuple[str, str], list[str]] = {}
+    for r in gen_rows:
+        if r["terminated"]:
+            why = f"seed {r['seed']} {r['trajectory']} payload {r['payload_rel']:+g}: {r['reason'] or '?'}"
+            gen_dead.setdefault((r["branch"], label(r)), []).append(why)
+    sim_runs = [
+        (
+            r["label"] if r["label"] in _ORDER else f"drl_{r['label']}",
+            float(r["end_mm"]),
+            bool(r.get("terminated", False)),
+            f"seed {r.get('seed', '?')} {r.get('trajectory', '?')}: {r.get('reason') or '?'}",
+        )
+        for r in sim_eval_rows
+    ]
+    lab_runs = [
+        (
+            "drl_experiment" if m["controller"] == "drl" else m["controller"],
+            float(m["end_mm"]),
+            bool(m.get("terminated", False)),
+            f"seed {m.get('seed', '?')}: {m.get('reason') or '?'}",
+        )
+        for m in lab_metrics
+    ]
+    ref, ref_dead = {}, {}
+    for b, runs in (("sim", sim_runs), ("lab", lab_runs)):
+        ref[b], ref_dead[b] = _reference(runs)
     where = {"lab": "test line", "sim": "validation"}
     lines = [
         "### Claim G numbers: mean end-point error and its ratio to open loop's, per controller",
         "",
         "| branch | controller | held-out end [mm] | held-out ratio | terminated | reference end [mm] | "
-        "reference ratio | reference set |",
-        "|---|---|---|---|---|---|---|---|",
+        "reference ratio | reference set | held-out ratio upper 95 % | reference terminated |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
+    nan3 = (float("nan"), 0, 0)
     for b in BRANCHES:
         if not gen[b]:
             continue
@@ -621,27 +680,36 @@ def claim_g(
             claim.missing.append(f"open loop on the {b} held-out and {where[b]} sets")
             continue
         rg, rr = _ratios(gen[b]), _ratios(ref[b])
+        ol, rol = gen[b]["open_loop"][0], ref[b]["open_loop"][0]
         for lbl in sorted(gen[b], key=_ctl_key):
             m, n, t = gen[b][lbl]
-            rm = ref[b].get(lbl, (float("nan"), 0, 0))[0]
+            rm, rn, rt = ref[b].get(lbl, nan3)
+            a, r0 = rg[lbl][0], rr.get(lbl, nan3)[0]
+            hi = _ratio_hi(gen_rows, b, lbl, a, ol)
             lines.append(
-                f"| {b} | {lbl} | {m:.3g} | {rg[lbl][0]:.3g} | {t}/{n} | {rm:.3g} | "
-                f"{rr.get(lbl, (float('nan'),))[0]:.3g} | {where[b]} |"
+                f"| {b} | {lbl} | {m:.3g} | {a:.3g} | {t}/{n} | {rm:.3g} | {r0:.3g} | {where[b]} | "
+                f"{hi:.3g} | {rt}/{rn} |"
             )
             if not lbl.startswith("drl_"):
                 continue
             if lbl not in ref[b]:
                 claim.missing.append(f"{lbl} on the {where[b]} set")
                 continue
-            a, r0 = rg[lbl][0], rr[lbl][0]
-            ok = t == 0 and bool(a <= r0 + margin)
+            name = f"{b}: {lbl}"
+            dead = [
+                *([f"{lbl} held-out {t}/{n}: " + ", ".join(gen_dead[(b, lbl)])] if t else []),
+                *([f"{lbl} on the {where[b]} {rt}/{rn}: " + ", ".join(ref_dead[b][lbl])] if rt else []),
+            ]
+            if dead:
+                claim.terminated[name] = "; ".join(dead)
+            ok = not dead and bool(hi < 1.0) and bool(a <= r0 + margin)
             claim.checks.append(
                 (
-                    f"{b}: {lbl}",
+                    name,
                     ok,
-                    f"held-out ratio {a:.3g} ({m:.3g} / {gen[b]['open_loop'][0]:.3g} mm) vs {where[b]} "
-                    f"{r0:.3g} ({rm:.3g} / {ref[b]['open_loop'][0]:.3g} mm) + {margin:g}; "
-                    f"{t}/{n} runs terminated",
+                    f"held-out ratio {a:.3g}, upper 95 % {hi:.3g} ({m:.3g} / {ol:.3g} mm) vs {where[b]} "
+                    f"{r0:.3g} ({rm:.3g} / {rol:.3g} mm) + {margin:g}; {t}/{n} held-out and {rt}/{rn} "
+                    f"{where[b]} runs terminated",
                 )
             )
     if not claim.checks and not claim.missing:

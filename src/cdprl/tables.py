@@ -12,6 +12,10 @@ Terminated episodes (a guard tripped or the solver failed) are failures: they ar
 kind, so no mean or CI is ever taken over one; a row left without seeds reads ``failed (k/n terminated)``
 (mean ``nan``), and a claim check whose evidence holds a terminated episode fails as
 ``FAIL (terminated: ...)``.
+
+A claim about DRL holds only where DRL beats open loop (:func:`beats_open_loop`: its 95 % CI entirely below
+open loop's, the DRL/open-loop ratio below 1 with its CI), so a no-op policy (open loop itself), a constant
+or a NaN one fails every such claim: NaN compares false, and a row open loop ties is no win.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ __all__ = [
     "TABLE1_COLUMNS",
     "Claim",
     "ResultCell",
+    "beats_open_loop",
     "ci95",
     "claim_c1",
     "load_eval_rows",
@@ -324,14 +329,25 @@ def terminations(cells: Sequence[ResultCell]) -> str:
     return "; ".join(parts)
 
 
+def beats_open_loop(claim: Claim, name: str, cell: ResultCell, ol: ResultCell) -> None:
+    """Add to ``claim`` the check every claim about DRL makes: ``cell`` (a DRL controller) beats open loop
+    ``ol`` on the same metric [mm], its 95 % CI entirely below open loop's (``cell.hi < ol.lo``). A tie (a
+    no-op policy), a worse value or NaN fails; a terminated episode in either fails it, naming it."""
+    red = 100 * (1 - cell.mean / ol.mean) if ol.mean else float("nan")
+    claim.check(
+        name, cell.hi < ol.lo, f"{cell.text()} vs open loop {ol.text()} mm ({red:+.1f} %)", [cell, ol]
+    )
+
+
 def claim_c1(cells: Sequence[ResultCell], close_frac: float = 0.2, metric: str = "rms_mm") -> Claim:
     """C1 (Fig. 8): specialists beat open loop on their own trajectory type and are worse on the other;
-    the combined policy is close to both specialists.
+    the combined policy is close to both specialists and, as every DRL policy of a claim, beats open loop.
 
     Criteria, on ``metric`` (mean over seeds, 95 % CI):
     (a) specialist P on its kind K: CI upper bound < open-loop lower bound on K (intervals disjoint);
     (b) specialist P on the other kind K': mean > mean of the specialist of K' (worse than the right policy);
-    (c) combined on each kind K: mean <= (1 + close_frac) x mean of the specialist of K.
+    (c) combined on each kind K: mean <= (1 + close_frac) x mean of the specialist of K;
+    (d) combined on each kind K: CI upper bound < open-loop lower bound on K (:func:`beats_open_loop`).
     A check whose cells (policies or open loop) hold a terminated episode fails, naming it.
     """
     by = {(c.controller, c.kind): c for c in cells if c.metric == metric}
@@ -344,6 +360,7 @@ def claim_c1(cells: Sequence[ResultCell], close_frac: float = 0.2, metric: str =
             f"(b) specialist on the other kind: mean {metric} above the other specialist's",
             f"(c) combined on each kind: mean {metric} at most {100 * close_frac:.0f} % above"
             " that kind's specialist's",
+            f"(d) combined on each kind: 95 % CI of {metric} entirely below open loop's",
         ],
     )
     specialists = {"linear": "linear", "circular": "circular"}
@@ -378,6 +395,10 @@ def claim_c1(cells: Sequence[ResultCell], close_frac: float = 0.2, metric: str =
             rel <= close_frac,
             f"{c.text()} vs {k} policy {s.text()} mm ({100 * rel:+.1f} %)",
             [c, s],
+        )
+    for k in specialists.values():
+        beats_open_loop(
+            claim, f"(d) combined policy beats open loop on {k}", by[("combined", k)], by[("open_loop", k)]
         )
     return claim
 

@@ -8,10 +8,15 @@ the experiment policies' training logs (``log.csv``, :mod:`cdprl.training`). Sta
   the 95 % CI of DRL's ``end_mm`` and ``rms_mm`` lies entirely below each baseline's.
 * C3 (Fig. 11): the DRL position estimate (reference + cumulative actions) is at least as good as forward
   kinematics in y and z and similar in x: mean RMS estimation error (vs Vicon, DRL runs)
-  est_drl <= est_fk in y and z, and est_drl <= (1 + ``close_frac``) est_fk in x.
+  est_drl <= est_fk in y and z, and est_drl <= (1 + ``close_frac``) est_fk in x; and DRL beats open loop
+  at the end point (a policy that compensates nothing "estimates" the reference itself).
 * C4 (Fig. 9): the average predicted return rises and is flat after about a third of training (the paper:
   ~100 of 300 epochs): mean over seeds of ``eval_q_mean``, (a) last > first epoch, (b) the change from
-  epoch E/3 to the end is at most ``flat_frac`` of the change from the first epoch to the end.
+  epoch E/3 to the end is at most ``flat_frac`` of the change from the first epoch to the end; given the
+  test-line cells, also DRL beats open loop at the end point.
+
+Every claim about DRL requires it to beat open loop (:func:`cdprl.tables.beats_open_loop`: DRL's 95 % CI
+of ``end_mm`` entirely below open loop's), so a no-op, constant or NaN policy fails C2, C3 and C4.
 
 Terminated runs (``metrics.json`` ``terminated`` true, with its ``reason``) are failures as in
 :mod:`cdprl.tables`: counted per controller (``terminated`` = ``k/n`` runs), never in a mean or CI (their
@@ -33,7 +38,7 @@ import numpy as np
 from cdprl.errors import CdprlError
 from cdprl.figures.datafile import read_csv, write_csv
 from cdprl.io import write_text_atomic
-from cdprl.tables import Claim, ResultCell, ci95
+from cdprl.tables import Claim, ResultCell, beats_open_loop, ci95
 
 __all__ = [
     "LAB_COLUMNS",
@@ -191,10 +196,11 @@ def claim_c3(cells: Sequence[ResultCell], close_frac: float = 0.2) -> Claim:
         [
             "mean RMS error vs Vicon on the DRL runs: DRL estimate <= FK in y and z",
             f"x: DRL estimate <= (1 + {close_frac}) x FK",
+            _GATE_CRITERION,
         ],
     )
     need = [f"est_{e}_rms_{a}_mm" for e in ("drl", "fk") for a in "xyz"]
-    claim.missing = [m for m in need if ("drl", m) not in by]
+    claim.missing = [m for m in need if ("drl", m) not in by] + _gate_missing(by)
     if claim.missing:
         return claim
     for a in "xyz":
@@ -203,10 +209,29 @@ def claim_c3(cells: Sequence[ResultCell], close_frac: float = 0.2) -> Claim:
         lim = (1 + close_frac) * f.mean if a == "x" else f.mean
         extra = f"; FK elastic {el.text()}" if el else ""
         claim.check(f"{a}: DRL estimate vs FK", d.mean <= lim, f"{d.text()} vs {f.text()} mm{extra}", [d, f])
+    _gate(claim, by)
     return claim
 
 
-def claim_c4(logs: Sequence[str | os.PathLike], flat_frac: float = 0.1) -> Claim:
+_GATE = "DRL beats open loop, end_mm"
+_GATE_CRITERION = "DRL beats open loop: DRL's 95 % CI of end_mm entirely below open loop's"
+
+
+def _gate_missing(by: dict[tuple[str, str], ResultCell]) -> list[str]:
+    return [f"{c} end_mm" for c in ("open_loop", "drl") if (c, "end_mm") not in by]
+
+
+def _gate(claim: Claim, by: dict[tuple[str, str], ResultCell]) -> None:
+    """The check every claim about DRL makes: DRL beats open loop on the test line's end point."""
+    beats_open_loop(claim, _GATE, by[("drl", "end_mm")], by[("open_loop", "end_mm")])
+
+
+def claim_c4(
+    logs: Sequence[str | os.PathLike], flat_frac: float = 0.1, cells: Sequence[ResultCell] | None = None
+) -> Claim:
+    """C4 on the experiment policies' ``log.csv`` files; with the test-line ``cells`` (:func:`lab_table`)
+    also the check that DRL beats open loop at the end point (a curve of a policy that compensates nothing
+    is no reproduction); without them the curve alone is judged."""
     claim = Claim(
         "C4",
         "the experiment policy's average predicted return (mean of the two Q networks) rises and is flat "
@@ -214,10 +239,15 @@ def claim_c4(logs: Sequence[str | os.PathLike], flat_frac: float = 0.1) -> Claim
         [
             "(a) mean over seeds of eval_q_mean: last epoch > first epoch",
             f"(b) change from epoch E/3 to the end <= {flat_frac} x change from the first epoch to the end",
+            *([_GATE_CRITERION] if cells is not None else []),
         ],
     )
+    by = _by(cells or ())
     if not logs:
         claim.missing = ["experiment training logs"]
+    if cells is not None:
+        claim.missing += _gate_missing(by)
+    if claim.missing:
         return claim
     curves = []
     for p in logs:
@@ -240,4 +270,6 @@ def claim_c4(logs: Sequence[str | os.PathLike], flat_frac: float = 0.1) -> Claim
             f"epoch {third + 1} -> {n}: {late:+.4g} vs total {rise:+.4g}",
         )
     )
+    if cells is not None:
+        _gate(claim, by)
     return claim
