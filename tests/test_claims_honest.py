@@ -8,6 +8,7 @@ on the CI profile, and the claims are decided from the files the tables stage re
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -17,6 +18,7 @@ import torch
 from cdprl import generalise as g
 from cdprl.cli import main as cli
 from cdprl.config import load_config
+from cdprl.errors import CdprlError
 from cdprl.evaluate import evaluate, write_rows
 from cdprl.lab.claims import claim_c2, claim_c3, claim_c4, lab_table, load_lab_metrics
 from cdprl.lab.testline import evaluate_testline
@@ -271,3 +273,65 @@ def test_claim_g_reference_counts_a_terminated_test_line_run_as_a_failure():
     better = [{**r, "end_mm": 5.0} if r["controller"] == "drl" else r for r in gen]
     held = g.claim_g(better, [], lab[:2])[0]  # 0.5: beats open loop and within 0.533 + 0.1
     assert held.verdict == "HOLDS", held.checks
+
+
+# ---- item 9: a policy is scored only in its own domain and observation layout -----------------------
+def test_lab_evaluate_refuses_a_simulation_policy(policies, tmp_path, capsys):
+    pol = policies["sim"]["zero"]
+    argv = ["lab", "evaluate", "--config", CFG, "--controller", "drl", "--policy", str(pol)]
+    rc = cli([*argv, "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1 and len(err) == 1 and not (tmp_path / "out" / "metrics.json").exists()
+    assert f"{pol / 'policy.json'}: a simulation policy (config.preset 'sim')" in err[0]
+    assert "lab evaluate" in err[0] and "experiment" in err[0]
+
+
+def test_evaluate_refuses_an_experiment_policy(policies, tmp_path, capsys):
+    pol = policies["experiment"]["zero"]
+    argv = ["evaluate", "--config", CFG, "--controller", "drl", "--policy", str(pol)]
+    rc = cli([*argv, "--out", str(tmp_path / "m.csv"), "--series", str(tmp_path / "s.npz")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1 and len(err) == 1 and not (tmp_path / "m.csv").exists()
+    assert f"{pol / 'policy.json'}: an experiment policy (config.preset 'experiment')" in err[0]
+    assert "cdprl evaluate" in err[0]
+
+
+def test_generalise_branches_refuse_the_other_domain(cfg, policies):
+    hull = {"gen_lab_1": False, "gen_line_1": False}
+    with pytest.raises(CdprlError, match=r"experiment_zero/policy.json: an experiment policy"):
+        g.run_sim(cfg, "drl", str(policies["experiment"]["zero"]), "linear", 0, hull)
+    with pytest.raises(CdprlError, match=r"policy.json: a simulation policy .*lab evaluate"):
+        g.run_lab(cfg, "drl", str(policies["sim"]["zero"]), 0, None, "experiment", hull)
+
+
+@pytest.mark.parametrize("evaluator", ["sim", "lab"])
+def test_a_policy_of_another_observation_layout_is_refused_up_front(cfg, tmp_path, evaluator):
+    pol = _policy(tmp_path / "wide", 0.0, "custom", obs_dim=33)
+    msg = rf"{pol / 'policy.json'}: architecture.obs_dim 33, but .* observation has 30 values"
+    with pytest.raises(CdprlError, match=msg):
+        if evaluator == "sim":
+            evaluate(cfg, "drl", str(pol), "x", 0)
+        else:
+            evaluate_testline(cfg, "drl", str(pol), "drl", 0, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_policy_without_a_preset_takes_its_dataset_domain(cfg, tmp_path):
+    """No preset (a d3rlpy policy records none): the domain is the recorded dataset's kind when the file
+    the sidecar names is that dataset (same content hash); a policy whose domain cannot be derived is
+    scored by either evaluator."""
+    from cdprl.dataset import synthetic_dataset, write_dataset
+
+    arrays, infos, attrs = synthetic_dataset(n_episodes=2, steps=5)
+    attrs = {**attrs, "config": {**(attrs.get("config") or {}), "kind": "experiment"}}
+    ds = tmp_path / "lab.h5"
+    digest = write_dataset(ds, arrays, infos, attrs)
+    pol = _policy(tmp_path / "d3", 0.0, "custom")
+    side = json.loads((pol / "policy.json").read_text())
+    side["dataset"] = {"path": str(ds), "content_hash": str(digest), "n": 10}
+    (pol / "policy.json").write_text(json.dumps(side))
+    with pytest.raises(CdprlError, match=r"an experiment policy \(dataset kind experiment\)"):
+        evaluate(cfg, "drl", str(pol), "x", 0)
+    side["dataset"]["content_hash"] = "0" * 64  # another dataset now lies there: no domain derived
+    (pol / "policy.json").write_text(json.dumps(side))
+    assert len(evaluate(cfg, "drl", str(pol), "x", 0)[0]) == 2

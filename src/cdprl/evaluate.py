@@ -7,6 +7,11 @@ Controllers: ``open_loop``, ``open_loop_tension``, ``drl`` (open loop + a learne
 ``behaviour_max``: open loop + the eq. 14 behaviour policy at the top of the trajectory kind's m range
 without noise, the best compensation the simulation datasets contain (the ceiling of an in-sample
 learner such as IQL on them).
+
+A policy is scored only by the evaluator of its domain (:func:`check_policy`): ``cdprl evaluate`` and the
+generalisation stage's simulation branch take simulation policies, ``cdprl lab evaluate`` and the lab
+branch experiment policies, and the policy's ``architecture.obs_dim`` must be the evaluator's observation
+(3 m + 6 values for m cables, docs/design.md §3.8); a mismatch is one line naming the sidecar.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import json
 from pathlib import Path
 from typing import Any
 
@@ -31,11 +37,14 @@ from cdprl.trajectory import Trajectory, trajectory_sets
 
 __all__ = [
     "CONTROLLERS",
+    "DOMAINS",
     "ERROR_METRICS",
     "METRICS",
     "behaviour_max",
+    "check_policy",
     "episode_metrics",
     "evaluate",
+    "policy_domain",
     "write_rows",
 ]
 
@@ -58,6 +67,70 @@ METRICS = (
 
 
 ERROR_METRICS = tuple(m for m in METRICS if not m.startswith("act_"))
+
+# a policy's domain -> the dataset kinds (cdprl.collect.KINDS) it is trained on (cdprl.training's presets)
+DOMAINS: dict[str, frozenset[str]] = {
+    "sim": frozenset({"linear", "circular"}),
+    "experiment": frozenset({"experiment"}),
+}
+_DOMAIN_TEXT = {"sim": "simulation", "experiment": "experiment"}
+
+
+def _dataset_kinds(dataset: Any) -> frozenset[str]:
+    """The kinds the dataset a sidecar names records, when the file there is that dataset (its recorded
+    content hash equals the sidecar's); empty otherwise (moved, replaced or unreadable: nothing derived)."""
+    from cdprl.dataset import dataset_kinds
+
+    if not isinstance(dataset, dict) or not dataset.get("path") or not dataset.get("content_hash"):
+        return frozenset()
+    path = Path(str(dataset["path"]))
+    if not path.is_file():
+        return frozenset()
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            digest, config = f.attrs.get("content_hash"), f.attrs.get("config")
+        digest = digest.decode() if isinstance(digest, bytes) else str(digest)
+        if digest != dataset["content_hash"]:
+            return frozenset()
+        return frozenset(dataset_kinds(json.loads(config)))
+    except (OSError, TypeError, ValueError):
+        return frozenset()
+
+
+def policy_domain(meta: dict[str, Any]) -> tuple[str | None, str]:
+    """(domain, what it is derived from) of a policy sidecar ``meta``: ``config.preset`` "sim" or
+    "experiment", else the recorded kind of its training dataset (:func:`_dataset_kinds`); (None, "") when
+    neither tells."""
+    preset = (meta.get("config") or {}).get("preset")
+    if preset in DOMAINS:
+        return preset, f"config.preset '{preset}'"
+    kinds = _dataset_kinds(meta.get("dataset"))
+    for dom, want in DOMAINS.items():
+        if kinds and kinds <= want:
+            return dom, f"dataset kind {', '.join(sorted(kinds))}"
+    return None, ""
+
+
+def check_policy(policy: Any, domain: str, n_cables: int, evaluator: str) -> None:
+    """Refuse, with one :class:`CdprlError` line naming the sidecar, a loaded ``policy`` of another domain
+    than ``domain`` ("sim" | "experiment") or whose ``obs_dim`` is not the evaluator's observation
+    (3 ``n_cables`` + 6 values). ``evaluator``: the command named in the message."""
+    side = Path(policy.source).with_name("policy.json")
+    dom, why = policy_domain(policy.meta)
+    if dom is not None and dom != domain:
+        article = "an" if dom == "experiment" else "a"
+        raise CdprlError(
+            f"{side}: {article} {_DOMAIN_TEXT[dom]} policy ({why}); {evaluator} scores "
+            f"{_DOMAIN_TEXT[domain]} policies only"
+        )
+    want = 3 * int(n_cables) + 6
+    if policy.obs_dim != want:
+        raise CdprlError(
+            f"{side}: architecture.obs_dim {policy.obs_dim}, but {evaluator}'s observation has {want} "
+            f"values (3 x {n_cables} cables + 6, docs/design.md §3.8)"
+        )
 
 
 def episode_metrics(ep: Episode) -> dict[str, float]:
@@ -125,6 +198,7 @@ def evaluate(
         from cdprl.policy import load_policy
 
         pol = load_policy(policy_dir, act_dim=3)  # x, y, z compensation (eq. 16-17)
+        check_policy(pol, "sim", robot.n_cables, "the simulation evaluation (cdprl evaluate)")
         policy_fn = lambda obs, info: pol.act(obs[None].astype(np.float32))[0] * bound  # noqa: E731
     rows, series = [], {}
     for kind in kinds:

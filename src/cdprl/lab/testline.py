@@ -7,6 +7,8 @@ act = m* dx_ref, with the three coefficients m* fitted by least squares to the e
 (:func:`fit_compensation`) — what a 3-parameter calibration learns from the same recordings. Each run
 is recorded in the lab layout (:mod:`cdprl.lab.recordings`) and
 scored the way a lab scores it: the Vicon log matched to the Scope log (§4.2), errors = Vicon - reference.
+The ``drl`` controller takes experiment policies only, of the lab robot's observation
+(:func:`cdprl.evaluate.check_policy`).
 
 Series (CSV, Scope samples during move and hold, PLC clock): t_s, ref_{x,y,z}_m, vicon_*, true_* (the
 plant's pose; emulation only), comp_* (compensation applied, aCompCum), and the position estimates of
@@ -92,13 +94,17 @@ def experiment_dataset(path: str | os.PathLike) -> Dataset:
     return ds
 
 
-def _policy_factory(controller: str, policy_dir: str | None, dataset: str | None, bound: float):
+def _policy_factory(
+    controller: str, policy_dir: str | None, dataset: str | None, bound: float, n_cables: int
+):
     if controller == "drl":
         if policy_dir is None:
             raise CdprlError("lab evaluate: controller 'drl' needs --policy DIR")
+        from cdprl.evaluate import check_policy
         from cdprl.policy import load_policy
 
         pol = load_policy(policy_dir, act_dim=3)  # x, y, z compensation
+        check_policy(pol, "experiment", n_cables, "the lab twin's test line (cdprl lab evaluate)")
         return lambda o: lambda obs: pol.act(obs.astype(np.float32)).astype(np.float64) * bound
     if controller == "calibrated":
         if dataset is None:
@@ -170,7 +176,7 @@ def evaluate_testline(
         raise CdprlError(f"lab evaluate: unknown controller '{controller}' (choose from {list(CONTROLLERS)})")
     ctx = LabContext.from_config(cfg, payload_rel=payload_rel)
     base = "open_loop_tension" if controller == "open_loop_tension" else "open_loop"
-    factory = _policy_factory(controller, policy_dir, dataset, ctx.bound)
+    factory = _policy_factory(controller, policy_dir, dataset, ctx.bound, ctx.robot.n_cables)
     seq = np.random.SeedSequence([int(cfg["collect"]["seed"]), TESTLINE_STREAM, int(seed)])
     with ctx.connect() as (plc, link):
         rec = ctx.run(plc, link, "test_line", base, factory, seq)
