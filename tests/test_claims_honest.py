@@ -8,6 +8,7 @@ on the CI profile, and the claims are decided from the files the tables stage re
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 from pathlib import Path
@@ -335,3 +336,41 @@ def test_a_policy_without_a_preset_takes_its_dataset_domain(cfg, tmp_path):
     side["dataset"]["content_hash"] = "0" * 64  # another dataset now lies there: no domain derived
     (pol / "policy.json").write_text(json.dumps(side))
     assert len(evaluate(cfg, "drl", str(pol), "x", 0)[0]) == 2
+
+
+# ---- item 14: the emulated lab runs the plant plant.mode names ---------------------------------------
+def _flexible(cfg: dict) -> dict:
+    out = copy.deepcopy(cfg)
+    out["plant"]["mode"] = "flexible"
+    return out
+
+
+def test_the_test_line_runs_on_the_configured_plant(cfg, tmp_path):
+    elastic = evaluate_testline(cfg, "open_loop", None, "open_loop", 0, tmp_path / "elastic")
+    assert elastic["end_mm"] == pytest.approx(OPEN_LOOP_END_MM, rel=1e-12)  # the elastic twin unchanged
+    flexible = evaluate_testline(_flexible(cfg), "open_loop", None, "open_loop", 0, tmp_path / "flexible")
+    assert not flexible["terminated"]
+    assert abs(flexible["end_mm"] - elastic["end_mm"]) > 1e-3  # ANCF cables: another plant
+    assert abs(flexible["end_mm"] - elastic["end_mm"]) < 1.0  # of the same robot (design §5: < 0.3 mm)
+
+
+def test_lab_recordings_run_on_the_configured_plant(cfg, tmp_path):
+    from cdprl.lab.record import record_shard
+
+    one = copy.deepcopy(cfg)
+    one["collect"]["experiment"]["repeats"] = 1
+    for name, c in (("elastic", one), ("flexible", _flexible(one))):
+        record_shard(c, tmp_path / name, 0, 2, progress=False)  # exp_path_1 only
+    logs = {
+        n: (tmp_path / n / "exp_path_1_r000" / "policy_loop.csv").read_text() for n in ("elastic", "flexible")
+    }
+    assert logs["elastic"] != logs["flexible"]  # the encoder lengths and tensions the policy observed
+
+
+def test_an_unknown_plant_mode_is_refused_by_the_lab_twin(cfg, tmp_path):
+    """A mode the lab twin has no plant for is one line naming the key, never the elastic plant."""
+    bad = copy.deepcopy(cfg)
+    bad["plant"]["mode"] = "rigid"
+    with pytest.raises(CdprlError, match=r"plant.mode 'rigid': unknown"):
+        evaluate_testline(bad, "open_loop", None, "open_loop", 0, tmp_path / "out")
+    assert not (tmp_path / "out").exists()

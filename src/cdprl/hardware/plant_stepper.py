@@ -3,6 +3,9 @@
 :class:`ExudynStepper` implements :class:`cdprl.hardware.interfaces.PlantStepper`: every 2 ms PLC cycle the
 PLC's motion program commands the compensated pose p_a = p_r(t) + comp (eq. 16-17), the base controller
 (open loop or tension form, nominal model) turns it into winch commands, and the plant advances one cycle.
+The plant is the one ``plant.mode`` names (:func:`cdprl.collect.plant_class`, passed by
+:class:`cdprl.lab.record.LabContext`): elastic cables, or ANCF cables (:class:`cdprl.ancf.FlexiblePlant`,
+stepped cycle by cycle as the elastic one; about 3.6 times its cost per PLC cycle, docs/design.md §5).
 """
 
 from __future__ import annotations
@@ -26,7 +29,8 @@ class ExudynStepper:
     Args:
         robot: nominal model (the PLC's kinematics); true: the plant's parameters (reality gap);
         traj: the reference the PLC's motion program runs (held at its end pose afterwards);
-        controller: ``open_loop`` or ``open_loop_tension``; dt_s: PLC cycle [s]; seed: sensor-noise stream.
+        controller: ``open_loop`` or ``open_loop_tension``; dt_s: PLC cycle [s]; seed: sensor-noise stream;
+        plant_cls: the plant factory (``ElasticPlant``, or ``FlexiblePlant`` with its element count).
     """
 
     def __init__(

@@ -94,7 +94,9 @@ class LabContext:
         policy_factory: Callable[[PlcObservation], Callable[[np.ndarray], np.ndarray]],
         seq: np.random.SeedSequence,
     ) -> Recording:
-        """One episode of trajectory ``name`` (with its rest phases) under ``controller`` + policy."""
+        """One episode of trajectory ``name`` (with its rest phases) under ``controller`` + policy, on the
+        plant ``plant.mode`` names (elastic cables, or ANCF cables: :func:`cdprl.collect.plant_class`)."""
+        from cdprl.collect import plant_class
         from cdprl.hardware.plant_stepper import ExudynStepper
 
         s_plant, s_link, s_mocap = seq.spawn(3)
@@ -106,6 +108,7 @@ class LabContext:
             controller,
             self.timing.dt_plc,
             seed=int(s_plant.generate_state(1)[0]),
+            plant_cls=plant_class(self.cfg),
         )
         mocap = self.mocap(np.random.default_rng(s_mocap))
         return run_episode(
