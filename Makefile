@@ -20,7 +20,7 @@ PARTIAL ?=
 ADOPT ?=
 ADOPT_DESIGN ?=
 
-.PHONY: env reproduce record record-continue record-save quick ci-run test probes lint format bench bless clean
+.PHONY: env reproduce record record-continue record-save record-stacked quick ci-run test probes lint format bench bless clean
 
 env: $(STAMP)
 
@@ -49,6 +49,11 @@ record: env  # the results record of `make reproduce`: the paper-faithful run, t
 # shell (finished trainings copied, carried ones resumed, the rest trained; the paper-faithful run first,
 # the design after it); `make record-save` records every training's progress, ready to commit
 RECORD := docs/results/paper
+SEEDS := 0 1 2 3 4
+OUT_DATASETS := $(foreach d,linear circular combined,results/sim/datasets/$(d).h5) results/lab/dataset.h5
+POLICIES := $(foreach p,linear circular combined,$(foreach s,$(SEEDS),results/sim/policies/$(p)/seed$(s)/policy.safetensors)) \
+  $(foreach s,$(SEEDS),results/lab/policies/experiment/seed$(s)/policy.safetensors)
+DESIGN_POLICIES := $(foreach s,$(SEEDS),$(DESIGN_OUT)/lab/policies/experiment/seed$(s)/policy.safetensors)
 CONTINUE_LOG := results/logs/record-continue.log
 
 record-continue: env
@@ -61,6 +66,20 @@ record-continue: env
 record-save: env
 	$(MAKE) --no-print-directory record PARTIAL=--partial
 	@echo "ready to commit: git add $(RECORD) && git commit"
+
+# on a machine with a GPU (a CUDA torch, envs/requirements-cuda.txt): the data, then every training the
+# record lacks in one process with its networks stacked (cdprl train-stacked), then `make record-continue`
+# finds them at their last epoch; DEVICE=cpu stacks on the CPU (docs/benchmarks.md: no faster there)
+DEVICE ?= cuda
+STACK_JOBS := results/logs/train-stacked.jobs
+record-stacked: env
+	$(BIN)/snakemake --cores $(CORES) --configfile $(CONFIG) -- $(OUT_DATASETS)
+	$(BIN)/snakemake --cores $(CORES) $(DESIGN_RUN) -- $(DESIGN_OUT)/lab/dataset.h5
+	@mkdir -p $(dir $(STACK_JOBS))
+	{ $(BIN)/snakemake -n -p --configfile $(CONFIG) --config adopt_trainings=$(RECORD)/outputs -- $(POLICIES); \
+	  $(BIN)/snakemake -n -p $(DESIGN_RUN) --config adopt_trainings=$(RECORD)/designs/$(notdir $(DESIGN_OUT))/outputs \
+	  -- $(DESIGN_POLICIES); } | grep 'cdprl train ' > $(STACK_JOBS) || true
+	$(BIN)/cdprl train-stacked --commands $(STACK_JOBS) --set device=$(DEVICE)
 
 quick: env
 	$(BIN)/snakemake --cores $(CORES) --configfile config/quick.yaml

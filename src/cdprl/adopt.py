@@ -9,8 +9,9 @@ data and thread count, same bits: :mod:`cdprl.training`). A folder of a recorded
 2. it is this training: the same config (``epochs`` aside for an unfinished one), the same dataset content
    hash and the same torch version;
 3. this code computes its numbers: a replay of its first epoch from the same seed
-   (:func:`cdprl.training.replay`) gives its first log row bit for bit. An edit that changes no number
-   keeps every recorded training adoptable; one that does is refused with the first differing value.
+   (:func:`cdprl.training.replay`) gives its first log row bit for bit (within :data:`REPLAY_RTOL` for a
+   training of the stacked trainer or of another device, which round otherwise). An edit that changes no
+   number keeps every recorded training adoptable; one that does is refused with the first differing value.
 
 A finished folder (``policy.safetensors``, ``policy.json``, ``log.csv``) is then copied. An unfinished one
 (a packed checkpoint, :mod:`cdprl.carry`) is unpacked into the output folder, unless that already holds a
@@ -21,6 +22,7 @@ on stderr, and the run trains as usual.
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import sys
@@ -89,19 +91,43 @@ def identity_refusal(
     return None
 
 
-def replay_refusal(source: Path, recorded: Rows, replayed: Rows, timing: tuple[str, ...]) -> str | None:
+def _differs(want: Any, got: Any, rtol: float) -> bool:
+    if rtol == 0.0 or str(want) == str(got):
+        return str(want) != str(got)
+    try:
+        a, b = float(want), float(got)
+    except (TypeError, ValueError):
+        return True
+    return not math.isclose(a, b, rel_tol=rtol, abs_tol=rtol * 1e-3)
+
+
+def replay_refusal(
+    source: Path, recorded: Rows, replayed: Rows, timing: tuple[str, ...], rtol: float = 0.0
+) -> str | None:
     """Why the replayed first log rows differ from the recorded ones (the first differing value), or None
-    when every value but the ``timing`` columns is the same text (the log writes each float exactly)."""
+    when every value but the ``timing`` columns is the same text (the log writes each float exactly), or,
+    with ``rtol`` > 0, within that relative tolerance."""
     if len(recorded) < len(replayed):
         return f"{source}: the record holds {len(recorded)} log rows, the replay {len(replayed)}"
+    how = "bit for bit" if rtol == 0.0 else f"within {rtol:g} relative"
     for want, got in zip(recorded, replayed, strict=False):
         for key, value in got.items():
-            if key not in timing and str(want.get(key)) != str(value):
+            if key not in timing and _differs(want.get(key), value, rtol):
                 return (
                     f"{source}: this code's replay of epoch {got.get('epoch')} gives {key} = {value}, "
-                    f"the record {want.get(key)} (the training code computes other numbers)"
+                    f"the record {want.get(key)}, not {how} (the training code computes other numbers)"
                 )
     return None
+
+
+REPLAY_RTOL = 1e-3  # a training recorded by another trainer or device: the same run within fp32 rounding
+
+
+def replay_tolerance(meta: dict[str, Any], config: dict[str, Any]) -> float:
+    """0 (bit for bit) for a training recorded by the single trainer on this run's device, else
+    :data:`REPLAY_RTOL` (the stacked trainer, :mod:`cdprl.stacked`, or another device rounds otherwise)."""
+    same_device = meta.get("config", {}).get("device", "cpu") == config.get("device", "cpu")
+    return 0.0 if meta.get("trainer", "single") == "single" and same_device else REPLAY_RTOL
 
 
 def _weights_refusal(source: Path) -> str | None:
@@ -124,6 +150,7 @@ def _finished(source: Path) -> tuple[dict[str, Any], Rows]:
         "config": meta.get("config", {}),
         "content_hash": meta.get("dataset", {}).get("content_hash"),
         "torch": (meta.get("code") or {}).get("torch"),
+        "trainer": (meta.get("training") or {}).get("trainer", "single"),
     }
     return ident, read_log(source / "log.csv", REPLAY_EPOCHS)
 
@@ -135,7 +162,8 @@ def _carried(source: Path) -> tuple[dict[str, Any], Rows]:
     if sha256_file(source / PACKED) != (meta.get("packed") or {}).get("sha256"):
         raise ValueError(f"{PACKED}: sha256 differs from checkpoint.json's")
     ident = {"config": meta.get("config", {}), "content_hash": meta.get("dataset_content_hash")}
-    return {**ident, "torch": meta.get("torch")}, list(meta.get("log") or [])[:REPLAY_EPOCHS]
+    ident.update(torch=meta.get("torch"), trainer=meta.get("trainer", "single"))
+    return ident, list(meta.get("log") or [])[:REPLAY_EPOCHS]
 
 
 def adoption_refusal(
@@ -167,7 +195,8 @@ def adoption_refusal(
         return f"{source}: unreadable ({' '.join(str(exc).split())})", kind
     skip = ("epochs", "device") if kind == "carried" else ("device",)
     why = why or identity_refusal(source, meta, config, content_hash, skip)
-    return why or replay_refusal(source, recorded, replay(), TIMING_COLUMNS), kind
+    rtol = replay_tolerance(meta, config)
+    return why or replay_refusal(source, recorded, replay(), TIMING_COLUMNS, rtol), kind
 
 
 def adopt_training(

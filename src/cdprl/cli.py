@@ -20,6 +20,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "merge": ("cdprl.commands.merge", "merge dataset shards into one dataset"),
     "train": ("cdprl.commands.train", "train an IQL policy on a dataset"),
     "train-d3rlpy": ("cdprl.commands.train_d3rlpy", "train d3rlpy's IQL, TD3+BC or CQL on a dataset"),
+    "train-stacked": (
+        "cdprl.commands.train_stacked",
+        "train many `cdprl train` jobs at once, networks stacked",
+    ),
     "evaluate": ("cdprl.commands.evaluate", "evaluate controllers and policies on validation trajectories"),
     "generalise": (
         "cdprl.commands.generalise",

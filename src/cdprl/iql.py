@@ -388,9 +388,10 @@ def _mm(c: Tensor | None, a: Tensor, b: Tensor, precision: str) -> Tensor:
 
 
 def _forward(layers: Layers, x: Tensor, cache: list | None = None, precision: str = "fp32") -> Tensor:
-    """Members' outputs (E, B, out) for an input (B, in) shared by all; ``cache`` collects layer inputs."""
+    """Members' outputs (E, B, out) for an input (B, in) shared by all, or one (E, B, in) of each member's
+    own (:mod:`cdprl.stacked`); ``cache`` collects layer inputs."""
     n = len(layers)
-    h = x.unsqueeze(0).expand(layers[0][0].shape[0], -1, -1)
+    h = x if x.dim() == 3 else x.unsqueeze(0).expand(layers[0][0].shape[0], -1, -1)
     for i, (w, b) in enumerate(layers):
         if cache is not None:
             cache.append(h)

@@ -402,6 +402,7 @@ class Run:
     rows: list[dict[str, Any]]
     start: int  # the epoch resumed from (0: fresh)
     last_good: int | None
+    trainer: str = "single"  # or "stacked" (cdprl.stacked): recorded with the checkpoints and the policy
 
     def sample(self) -> Batch:
         """The next minibatch of this training's stream."""
@@ -472,7 +473,7 @@ def end_epoch(
 def finish(run: Run) -> dict[str, Any]:
     """Write the log and export the policy and critics of a run whose epochs are done; its summary."""
     _write_log(run.out / "log.csv", run.rows)  # also when the checkpoint was already at the last epoch
-    _export(run.out, run.iql, run.data, run.ds, run.config)
+    _export(run.out, run.iql, run.data, run.ds, run.config, run.trainer)
     return summarise(run.out, run.config, run.iql.step, run.start, run.rows)
 
 
@@ -581,7 +582,7 @@ def _check_resumable(prev: dict[str, Any], meta: dict[str, Any], out: Path) -> N
         raise CdprlError(f"{out}/checkpoint.json: cannot resume with changed '{name}' ({a!r} -> {b!r})")
 
 
-def _export(out: Path, iql: IQL, data: Data, ds: Dataset, config: IQLConfig) -> None:
+def _export(out: Path, iql: IQL, data: Data, ds: Dataset, config: IQLConfig, trainer: str = "single") -> None:
     arch = {
         "type": "gaussian_mlp_tanh_mean",
         "obs_dim": data.raw_obs_dim,
@@ -605,7 +606,7 @@ def _export(out: Path, iql: IQL, data: Data, ds: Dataset, config: IQLConfig) -> 
             "data_stage": {"scale": data.data_stage[0], "shift": data.data_stage[1]},
             "training": {"scale": data.reward_scale, "shift": data.reward_shift},
         },
-        "training": {"epochs": config.epochs, "steps": iql.step},
+        "training": {"epochs": config.epochs, "steps": iql.step, "trainer": trainer, "device": config.device},
         "code": {"torch": torch.__version__},
     }
     cols = torch.tensor(iql.actor_columns, dtype=torch.long)

@@ -4,4 +4,4 @@ Every figure is measured against a baseline measured in the same run (ratios, no
 Benchmarks measure; they are not tests and assert nothing.
 """
 
-NAMES = ("kinematics", "plant", "collect", "iql", "lab", "generalise", "reproduce")
+NAMES = ("kinematics", "plant", "collect", "iql", "stacked", "lab", "generalise", "reproduce")
