@@ -682,14 +682,15 @@ def test_a_full_disk_while_writing_a_record_is_one_line(tmp_path, disk_full, cap
     (res / "tables" / "results_table.csv").write_text(table)
     noise = np.random.default_rng(0).integers(0, 256, (300, 400, 3), dtype=np.uint8)
     Image.fromarray(noise).save(res / "figures" / "fig8a.png")  # ~360 kB: noise does not compress
-    # written in this order: summary.md, the table, the figure; 1000 bytes are left for the one that fails
-    disk_full["free"] = len(summary) + (len(table) if "figures" in fails else 0) + 1000
+    # written in this order: the table, the figure, summary.md, record.json (last: its hashes vouch for the
+    # rest); 1000 bytes are left for the one that fails
+    disk_full["free"] = (len(table) if "figures" in fails else 0) + 1000
     assert cli(["record", "--from", str(res), "--to", str(out)]) == 1
     assert capsys.readouterr().err.strip().splitlines() == [
         f"cdprl record: error: {out / fails}: no space left on device (nothing written under this name)"
     ]
-    done = ["summary.md"] + (["tables/results_table.csv"] if "figures" in fails else [])
-    assert _files(out) == done and (out / "summary.md").read_text() == "# Summary\n"
+    done = ["tables/results_table.csv"] if "figures" in fails else []
+    assert _files(out) == done and not (out / "record.json").exists()
 
 
 def test_a_full_disk_while_writing_the_config_reference_is_one_line(tmp_path, disk_full, capsys):
