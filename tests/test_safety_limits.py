@@ -50,11 +50,15 @@ def _window_motion(comp: np.ndarray, n: int = 20) -> float:
 
 # ---- item 1: a config value sets the safety limit ---------------------------------------------------------
 def test_the_config_can_only_lower_the_plc_step_limit(tmp_path):
-    with pytest.raises(ConfigError, match=r"bound\.yaml: mdp\.action_bound_m: 0\.02 m is above .*0\.3 mm"):
+    with pytest.raises(
+        ConfigError, match=r"bound\.yaml: mdp\.action_bound_m: 0\.02 is greater than the maximum of 0\.0003"
+    ):
         load_config(_overlay(tmp_path, 0.02))
     assert load_config(_overlay(tmp_path, 1e-4))["mdp"]["action_bound_m"] == 1e-4
     assert load_config(CI)["mdp"]["action_bound_m"] == STEP
-    with pytest.raises(ConfigError, match=r"--config: mdp\.action_bound_m: 0\.001 m is above"):
+    with pytest.raises(
+        ConfigError, match=r"--config: mdp\.action_bound_m: 0\.001 is greater than the maximum of 0\.0003"
+    ):
         load_config({"mdp": {"action_bound_m": 1e-3}}, partial=True, source="--config")
 
 
@@ -164,7 +168,7 @@ def test_a_too_large_action_bound_is_one_line_from_lab_record(tmp_path):
     )
     assert res.returncode == 1, res.stderr
     assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
-    assert "mdp.action_bound_m: 0.05 m is above" in res.stderr
+    assert "mdp.action_bound_m: 0.05 is greater than the maximum of 0.0003" in res.stderr
     assert not out.exists()
 
 

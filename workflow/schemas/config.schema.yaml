@@ -202,7 +202,7 @@ properties:
     additionalProperties: false
     default: {}
     properties:
-      action_bound_m: {type: number, exclusiveMinimum: 0, default: 3.0e-4, description: "bound of |act| per axis, mapped to [-1, 1]"}
+      action_bound_m: {type: number, exclusiveMinimum: 0, maximum: 3.0e-4, default: 3.0e-4, description: "bound of |act| per axis, mapped to [-1, 1]; at most the PLC program's per-action limit (0.3 mm, cdprl.hardware.safety.PLC_LIMITS): the config may only lower it"}
       reward_action_weight: {type: number, minimum: 0, default: 10.0, description: "c in r = -||p - p_ref|| - c act^T act (eq. 10)", unit: "1/m", source: "§3.4 eq. (10)"}
       action_delay_cycles: {type: integer, minimum: 1, default: 1, description: "an action executes this many action cycles after it is computed", source: "§3.1-3.2"}
 
