@@ -79,7 +79,11 @@ def _tables(args: argparse.Namespace) -> list[str]:
 
         lab_rows = load_lab_metrics(sorted(args.lab_metrics)) if args.lab_metrics else []
         lab_cells = lab_table(lab_rows) if lab_rows else []
-        claims += [claim_c2(lab_cells), claim_c3(lab_cells, args.close_frac), claim_c4(sorted(args.lab_logs))]
+        claims += [
+            claim_c2(lab_cells),
+            claim_c3(lab_cells, args.close_frac),
+            claim_c4(sorted(args.lab_logs), cells=lab_cells),
+        ]
         if lab_cells:
             lab_md = ["## Experiment: test line (Fig. 10)", "", *lab_markdown(lab_cells)]
     if args.generalisation:
