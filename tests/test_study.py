@@ -190,3 +190,26 @@ def test_registry_without_simulation_rows_has_none_and_bad_interval_is_named(tmp
     reg.write_text(yaml.safe_dump({"rows": [_row("A", "ov/a.yaml", 0, 1)], "sim_rows": [bad]}))
     with pytest.raises(CdprlError, match=r"sim_rows\[0\]\.rms_ratio: must be \[lo, hi\]"):
         load_registry(reg, tmp_path, "sim_rows")
+
+
+def test_a_row_not_run_here_keeps_its_earlier_measurement_under_the_same_prediction(tmp_path):
+    """keep_measured: the committed table's measured row stands in for a run this tree does not hold; a
+    changed prediction or interval drops it (not run), and a run this tree holds decides its own row."""
+    import shutil
+
+    from cdprl.study import COLUMNS, keep_measured
+
+    a, b = _run(tmp_path, "a", drl=(6.0, 1.0)), _run(tmp_path, "b", drl=(9.0, 1.0))
+    reg = [_row("A", a, 0.0, 0.5), _row("B", b, 0.0, 1.0)]
+    first = study_rows(load_registry(_registry(tmp_path, reg), tmp_path), tmp_path)
+    write_study(first, tmp_path / "t.csv", tmp_path / "t.md")
+    shutil.rmtree(tmp_path / "results" / "a")  # a new machine: run A is gone, B is run again
+    _run(tmp_path, "b", drl=(3.0, 1.0))
+    now = study_rows(load_registry(_registry(tmp_path, reg), tmp_path), tmp_path)
+    rows = {r["id"]: r for r in keep_measured(now, tmp_path / "t.csv", COLUMNS)}
+    assert rows["A"]["status"] == "measured" and rows["A"]["end_ratio"] == pytest.approx(0.4)
+    assert rows["A"]["n_seeds"] == 5 and rows["B"]["end_ratio"] == pytest.approx(0.2)
+    moved = [_row("A", a, 0.0, 0.45), _row("B", b, 0.0, 1.0)]  # another interval: not the same row
+    now = study_rows(load_registry(_registry(tmp_path, moved), tmp_path), tmp_path)
+    assert keep_measured(now, tmp_path / "t.csv", COLUMNS)[0]["status"] == "not run"
+    assert keep_measured(now, tmp_path / "none.csv", COLUMNS) == now

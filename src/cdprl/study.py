@@ -41,6 +41,7 @@ from cdprl.tables import RESULT_COLUMNS, ResultCell, claim_c1
 __all__ = [
     "COLUMNS",
     "SIM_COLUMNS",
+    "keep_measured",
     "load_registry",
     "sim_study_rows",
     "study_markdown",
@@ -281,6 +282,41 @@ def study_markdown(rows: list[dict[str, Any]]) -> list[str]:
         "DRL path RMS [mm] | OL end / RMS [mm] | measured DRL/OL end | prediction | held-out lab DRL/OL |"
     )
     return _markdown(header, rows, _lab_md_cells)
+
+
+def _cell(text: str) -> Any:
+    """A study table's CSV cell as the row dicts hold it: an int, a float, or the text."""
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def keep_measured(
+    rows: list[dict[str, Any]], earlier: str | os.PathLike, columns: tuple[str, ...]
+) -> list[dict[str, Any]]:
+    """``rows`` with each one not run in this results tree taken from the table ``earlier`` (the study's
+    committed CSV) where that one measured it under the same prediction and interval: a study table only
+    gains measurements, whichever of its runs a machine still holds (a run's own tables decide where it
+    exists). Returns new rows; ``earlier`` may be absent."""
+    path = Path(earlier)
+    if not path.is_file():
+        return rows
+    before = {r["id"]: r for r in read_csv(path, required=columns)}
+    out = []
+    for row in rows:
+        old = before.get(row["id"])
+        same = (
+            old is not None
+            and old["prediction"] == row["prediction"]
+            and all(float(old[k]) == float(row[k]) for k in ("pred_lo", "pred_hi"))
+        )
+        if row["status"] == "not run" and same and old["status"] == "measured":
+            row = {k: _cell(old[k]) if k not in ("id", "change", "prediction") else old[k] for k in columns}
+        out.append(row)
+    return out
 
 
 def write_study(rows: list[dict[str, Any]], csv_path: str | os.PathLike, md_path: str | os.PathLike) -> None:

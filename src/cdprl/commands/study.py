@@ -7,7 +7,8 @@ Reads each registry row's run (``<outdir>/tables/lab_table.csv`` and, when prese
 ``generalisation.csv``; :mod:`cdprl.study`), writes ``design_ablations.{csv,md}`` into ``--outdir`` and
 draws the figure from the CSV; the registry's simulation rows (``sim_rows``: each run's
 ``tables/sim/results_table.csv``) go to ``sim_ablations.{csv,md}``. Rows whose run does not exist yet
-are listed as "not run".
+are listed as "not run", unless the table already in ``--outdir`` measured them under the same
+prediction (a study table only gains measurements: :func:`cdprl.study.keep_measured`).
 """
 
 from __future__ import annotations
@@ -33,18 +34,28 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from cdprl.commands.common import check_outputs
     from cdprl.figures import render
-    from cdprl.study import load_registry, sim_study_rows, study_rows, write_sim_study, write_study
+    from cdprl.study import (
+        COLUMNS,
+        SIM_COLUMNS,
+        keep_measured,
+        load_registry,
+        sim_study_rows,
+        study_rows,
+        write_sim_study,
+        write_study,
+    )
 
     check_outputs(files=[args.figure], folders=[args.outdir])
-    rows = study_rows(load_registry(args.registry, args.root), args.root)
     out = Path(args.outdir)
     csv_path, md_path = out / "design_ablations.csv", out / "design_ablations.md"
+    rows = keep_measured(study_rows(load_registry(args.registry, args.root), args.root), csv_path, COLUMNS)
     write_study(rows, csv_path, md_path)
     written = [csv_path, md_path]
     if args.figure:
         written += render("fig_design_ablations", csv_path, args.figure, dpi=args.dpi)
-    sim = sim_study_rows(load_registry(args.registry, args.root, "sim_rows"), args.root, args.close_frac)
     sim_csv, sim_md = out / "sim_ablations.csv", out / "sim_ablations.md"
+    sim = sim_study_rows(load_registry(args.registry, args.root, "sim_rows"), args.root, args.close_frac)
+    sim = keep_measured(sim, sim_csv, SIM_COLUMNS)
     write_sim_study(sim, sim_csv, sim_md)  # the header only when the registry has no simulation rows
     written += [sim_csv, sim_md]
     for r in rows:
