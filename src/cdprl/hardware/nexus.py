@@ -49,15 +49,18 @@ def _lines(path: Path) -> list[str]:
     except OSError as exc:
         raise CdprlError(f"{path}: cannot read: {exc.strerror}") from None
     try:
-        return raw.decode("utf-8-sig").splitlines()
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:
-        pass
-    try:
-        if b"\x00" in raw:
-            raise UnicodeDecodeError("cp1252", raw, 0, 1, "NUL byte")
-        return raw.decode("cp1252").splitlines()
-    except UnicodeDecodeError:
-        raise CdprlError(f"{path}: not a Vicon Nexus CSV export (binary data, not text)") from None
+        try:
+            if b"\x00" in raw:
+                raise UnicodeDecodeError("cp1252", raw, 0, 1, "NUL byte") from None
+            text = raw.decode("cp1252")
+        except UnicodeDecodeError:
+            raise CdprlError(f"{path}: not a Vicon Nexus CSV export (binary data, not text)") from None
+    lines = text.splitlines()
+    if lines and not text.endswith(("\n", "\r")):
+        raise CdprlError(f"{path}:{len(lines)}: the last line has no line end: the export was cut short")
+    return lines
 
 
 def _trim(fields: list[str]) -> list[str]:
@@ -112,16 +115,32 @@ def read_nexus_csv(path: str | os.PathLike, section: str = "Trajectories") -> Ne
             raise CdprlError(f"{path}:{i + 1}: data row has {len(f)} fields, the header has {ncols}")
         rows.append(f)
         i += 1
+    if not rows:
+        raise CdprlError(f"{path}:{s + 6}: section '{section}' has no frames")
     values = np.empty((len(rows), ncols), dtype=np.float64)
+    blank = np.zeros((len(rows), ncols), dtype=bool)
     for k, f in enumerate(rows):
+        blank[k] = [not c.strip() for c in f]
         try:
             values[k] = [float(c) if c.strip() else np.nan for c in f]
         except ValueError:
             bad = next(c for c in f if c.strip() and not _is_float(c))
             raise CdprlError(f"{path}:{s + 6 + k}: non-numeric value {bad.strip()!r}") from None
-    if rows and np.isnan(values[:, :2]).any():
+    if not np.all(np.isfinite(values) | blank):  # only an empty field marks an occluded marker
+        k, j = np.argwhere(~(np.isfinite(values) | blank))[0]
+        raise CdprlError(f"{path}:{s + 6 + k}: non-finite value {rows[k][j].strip()!r}")
+    if np.isnan(values[:, :2]).any():
         k = int(np.argmax(np.isnan(values[:, :2]).any(axis=1)))
         raise CdprlError(f"{path}:{s + 6 + k}: empty Frame or Sub Frame")
+    frame = values[:, 0]
+    ok = (frame == np.round(frame)) & np.r_[True, np.diff(frame) > 0]
+    if not ok.all():
+        k = int(np.argmin(ok))
+        prev = f" after {frame[k - 1]:g}" if k else ""
+        raise CdprlError(
+            f"{path}:{s + 6 + k}: Frame {frame[k]:g}{prev}: frame numbers must be whole and increasing "
+            "(a row duplicated or moved?)"
+        )
     entities: dict[str, dict[str, np.ndarray]] = {}
     units: dict[str, dict[str, str]] = {}
     for a, b in spans:

@@ -39,10 +39,17 @@ def scope_columns(
         raise CdprlError(f"{path}: no channel(s) {missing} in the Scope export (SymbolNames: {have}, …)")
     chans = [scope.channels[n] for n in names]
     t_ms = chans[0].t_ms
+    if t_ms.size == 0:
+        raise CdprlError(f"{path}: channel {chans[0].symbol} has no samples")
     cols = []
     for c in chans:
         if c.t_ms.shape != t_ms.shape or not np.allclose(c.t_ms, t_ms):
             raise CdprlError(f"{path}: channel {c.symbol} is not sampled like {chans[0].symbol}")
+        if not np.all(np.isfinite(c.values)):
+            i = int(np.argmin(np.isfinite(c.values)))
+            raise CdprlError(
+                f"{path}: channel {c.symbol}: non-finite value {c.values[i]} at t = {t_ms[i]:g} ms"
+            )
         scale = default_to_si
         if length and c.unit:
             if c.unit not in _LENGTH_UNITS:

@@ -266,9 +266,12 @@ def read_tc3_scope_csv(path: str | os.PathLike) -> ScopeLog:
     """
     path = Path(path)
     try:
-        lines = _decode(path).splitlines()
+        text = _decode(path)
     except OSError as exc:
         raise CdprlError(f"{path}: cannot read: {exc.strerror}") from None
+    lines = text.splitlines()
+    if lines and not text.endswith(("\n", "\r")) and lines[-1].strip() != "EOF":
+        raise CdprlError(f"{path}:{len(lines)}: the last line has no line end: the export was cut short")
     first = lines[0] if lines else ""
     sep = first[4:5]
     if not first.startswith("Name") or sep not in ("\t", ";", ","):
@@ -293,6 +296,11 @@ def read_tc3_scope_csv(path: str | os.PathLike) -> ScopeLog:
     for tcol, vcols in groups:
         col_t = _column(data, tcol)
         t_ms = _floats(col_t, decimal, path, d0 + 1, f"time column {tcol + 1}")
+        if not np.all(np.isfinite(t_ms)):
+            k = int(np.argmin(np.isfinite(t_ms)))
+            raise CdprlError(
+                f"{path}:{d0 + k + 1}: time column {tcol + 1}: non-finite time {col_t[k].strip()!r}"
+            )
         if t_ms.size and t_ms[0] > _FULL_TIMESTAMP_MIN:  # "Full Timestamp": FILETIME ticks, not ms
             t_ms = (t_ms - start_ft) / 10_000.0
         if t_ms.size > 1 and not np.all(np.diff(t_ms) > 0):
