@@ -277,13 +277,21 @@ def episode_dirs(root: str | os.PathLike, check_files: bool = True) -> list[tupl
         raise CdprlError(f"{idx}: not an episode index (binary data, not UTF-8 text)") from None
     if not rows or rows[0][:3] != ["episode", "trajectory", "repeat"]:
         raise CdprlError(f"{idx}: header must be 'episode,trajectory,repeat'")
-    out = []
+    out, seen = [], set()
     for n, row in enumerate(rows[1:], 2):
-        if len(row) < 3 or not row[2].strip().lstrip("-").isdigit():
+        if len(row) < 3 or not re.fullmatch(r"\s*-?\d+\s*", row[2]):
             raise CdprlError(f"{idx}: line {n}: expected episode,trajectory,repeat")
+        folder = row[0]
+        if not folder.strip() or Path(folder).name != folder or folder in (".", ".."):
+            raise CdprlError(f"{idx}: line {n}: episode {folder!r} is not a folder name inside {r}")
+        if not row[1].strip():
+            raise CdprlError(f"{idx}: line {n}: episode {folder!r} has no trajectory")
+        if folder in seen:
+            raise CdprlError(f"{idx}: line {n}: episode {folder!r} is listed twice")
+        seen.add(folder)
         if check_files:
-            episode_files(r / row[0])
-        out.append((row[0], row[1], int(row[2])))
+            episode_files(r / folder)
+        out.append((folder, row[1], int(row[2])))
     if not out:
         raise CdprlError(f"{idx}: no episodes")
     return out
