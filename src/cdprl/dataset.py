@@ -449,9 +449,9 @@ def read_dataset(path: str | os.PathLike, check_hash: bool = True) -> Dataset:
             raise _fail(path, f"attribute '{k}' is not valid JSON") from None
     ds = Dataset(**arr, infos=infos, attrs=attrs, path=path)
     validate(ds)
-    version = int(attrs.get("format_version", 1))
-    if version not in (1, FORMAT_VERSION):
-        raise _fail(path, f"format_version {version}: this cdprl reads versions 1 and {FORMAT_VERSION}")
+    version = attrs.get("format_version", 1)
+    if not isinstance(version, int) or isinstance(version, bool) or version not in (1, FORMAT_VERSION):
+        raise _fail(path, f"format_version {version!r}: this cdprl reads versions 1 and {FORMAT_VERSION}")
     scale = float(attrs["action_scale_m"]) if version >= 2 else None
     if check_hash and content_hash(arr, infos, scale) != attrs["content_hash"]:
         covered = "arrays or action_scale_m" if version >= 2 else "arrays"

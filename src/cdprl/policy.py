@@ -288,13 +288,20 @@ def load_policy(path: str | os.PathLike, act_dim: int | None = None) -> Policy:
     arch = meta["architecture"]
     try:
         check_architecture(arch, act_dim)
+        scale = meta["action_scale_m"]
+        if isinstance(scale, bool) or not isinstance(scale, int | float) or not 0 < scale < float("inf"):
+            raise CdprlError(f"policy: action_scale_m = {scale!r} must be a positive number of metres")
         cols = input_columns(arch)
         has_log_std(arch)
-        gains = gain_map(arch, float(meta["action_scale_m"]))
+        gains = gain_map(arch, float(scale))
+        feats = arch_map(arch)
+        shapes = expected_shapes(arch)
     except CdprlError as exc:
         raise CdprlError(f"{side}: {exc}") from None
-    check_shapes(weights, tensors, expected_shapes(arch))
-    feats = arch_map(arch)
+    except (TypeError, ValueError, KeyError, AttributeError) as exc:  # a value of the wrong type
+        why = " ".join(f"{type(exc).__name__}: {exc}".split())
+        raise CdprlError(f"{side}: malformed architecture ({why})") from None
+    check_shapes(weights, tensors, shapes)
     module = DeterministicActor(
         int(arch["obs_dim"]), int(arch["act_dim"]), tuple(arch["hidden"]), cols, feats, gains
     )
