@@ -1,9 +1,8 @@
 """Derived observation features: linear maps of the §2.4 state that a network may read besides it.
 
-The state of an m-cable robot has 3 m + 6 values (30 for eight cables; :mod:`cdprl.rollout`):
-encoders at t_{k-1} (columns 0 .. m-1, m), encoders at t_k (m .. 2m-1), the reference position when the
-decided action completes (2m .. 2m+2, m), measured tensions (2m+3 .. 3m+2, N) and the action to be
-performed / bound (3m+3 .. 3m+5). A derived feature is appended after these columns:
+The state of an m-cable robot has 3 m + 6 values, its parts named and laid out by :mod:`cdprl.state`
+(encoders at t_{k-1} and at t_k, the reference, the tensions, the action to be performed). A derived
+feature is appended after these columns:
 
 * ``enc_delta``: encoders at t_k minus encoders at t_{k-1} (m values, m per action cycle), the cable
   velocity x dt_action. It carries the motion of the reference (what eq. 15's dx_ref is made of) without
@@ -30,6 +29,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from cdprl.errors import CdprlError
+from cdprl.state import cables, layout
 
 if TYPE_CHECKING:
     from cdprl.robot import Robot
@@ -47,18 +47,12 @@ __all__ = [
 ]
 
 
-def _cables(obs_dim: int) -> int:
-    m, rem = divmod(obs_dim - 6, 3)
-    if rem or m < 1:
-        raise CdprlError(f"features: an observation of {obs_dim} values is not a 3 m + 6 state")
-    return m
-
-
 def _enc_delta(obs_dim: int, robot: Robot | None = None) -> np.ndarray:
-    m = _cables(obs_dim)
+    m = cables(obs_dim)
+    parts = layout(m)
     d = np.zeros((obs_dim, m))
-    d[np.arange(m), np.arange(m)] = -1.0
-    d[m + np.arange(m), np.arange(m)] = 1.0
+    d[list(parts["encoders_prev"]), np.arange(m)] = -1.0
+    d[list(parts["encoders"]), np.arange(m)] = 1.0
     return d
 
 
@@ -67,7 +61,7 @@ def _xyz_delta(obs_dim: int, robot: Robot | None = None) -> np.ndarray:
 
     if robot is None:
         raise CdprlError("obs_features: 'xyz_delta' needs the robot model (the dataset names none)")
-    m = _cables(obs_dim)
+    m = cables(obs_dim)
     if m != robot.n_cables:
         raise CdprlError(
             f"obs_features: {m} encoders in the state, {robot.n_cables} cables on '{robot.name}'"
@@ -76,8 +70,7 @@ def _xyz_delta(obs_dim: int, robot: Robot | None = None) -> np.ndarray:
     return _enc_delta(obs_dim) @ np.linalg.pinv(jt).T  # (obs_dim, 3): J^+ (enc_k - enc_{k-1})
 
 
-FEATURES = {"enc_delta": _enc_delta, "xyz_delta": _xyz_delta}
-_WIDTHS = {"enc_delta": _cables, "xyz_delta": lambda obs_dim: 3}  # columns of each feature
+FEATURES = {"enc_delta": _enc_delta, "xyz_delta": _xyz_delta}  # columns: cdprl.state.FEATURE_WIDTHS
 ROBOT_FEATURES = frozenset({"xyz_delta"})  # features that need the robot model
 
 
@@ -102,8 +95,7 @@ def feature_columns(obs_dim: int, names, name: str) -> list[int]:
     names = _check(names)
     if name not in names:
         raise CdprlError(f"obs_features: '{name}' is not among the derived features {list(names)}")
-    start = obs_dim + sum(_WIDTHS[n](obs_dim) for n in names[: names.index(name)])
-    return list(range(start, start + _WIDTHS[name](obs_dim)))
+    return list(layout(cables(obs_dim), names)[name])
 
 
 def feature_map(obs_dim: int, derived: np.ndarray) -> np.ndarray:
