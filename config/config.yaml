@@ -159,7 +159,7 @@ iql:                            # Table 1
     # "action to be performed" (state part 5, columns 27-29); the critics see the whole 30-value state.
     # With it, the policy copies its previous action and the integrated compensation drifts.
     # Ablation paper_actor_state restores the paper's policy input.
-    actor_exclude_obs: [27, 28, 29]
+    actor_exclude_obs: [action_to_perform]
   experiment:                   # Table 1 (preset "experiment"); rewards 0.04 r + 2.8 applied by the data stage
     policy_lr: 3.0e-5
     value_lr: 1.0e-5
@@ -173,7 +173,7 @@ iql:                            # Table 1
     # "action to be performed" (state part 5, columns 27-29); the critics see the whole 30-value state.
     # With it, the policy copies its previous action and the integrated compensation drifts.
     # Ablation paper_actor_state restores the paper's policy input.
-    actor_exclude_obs: [27, 28, 29]
+    actor_exclude_obs: [action_to_perform]
 
 evaluate:
   controllers: [open_loop, open_loop_tension, behaviour_max, drl]  # behaviour_max: eq. 14 at m_max (ceiling)

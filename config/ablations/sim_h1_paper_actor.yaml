@@ -9,4 +9,4 @@ seeds: [0, 1, 2, 3, 4]
 iql:
   sim:
     actor_exclude_obs: []
-    critic_exclude_obs: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 27, 28, 29]
+    critic_exclude_obs: [encoders_prev, encoders, action_to_perform]

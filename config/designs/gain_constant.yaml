@@ -27,7 +27,5 @@ iql:
     actor_gain: xyz_delta
     actor_gain_max: 0.05
     actor_hidden: []
-    actor_exclude_obs: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22,
-                        23, 24, 25, 26, 27, 28, 29, 30, 31, 32]
-    critic_exclude_obs: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15,
-                         19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29]
+    actor_exclude_obs: [encoders_prev, encoders, reference, tensions, action_to_perform, xyz_delta]
+    critic_exclude_obs: [encoders_prev, encoders, tensions, action_to_perform]

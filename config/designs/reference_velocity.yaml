@@ -20,7 +20,5 @@ seeds: [0, 1, 2, 3, 4]
 iql:
   experiment:
     obs_features: [enc_delta]
-    actor_exclude_obs: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15,
-                        19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29]
-    critic_exclude_obs: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15,
-                         19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29]
+    actor_exclude_obs: [encoders_prev, encoders, tensions, action_to_perform]
+    critic_exclude_obs: [encoders_prev, encoders, tensions, action_to_perform]

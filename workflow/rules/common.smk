@@ -11,6 +11,8 @@ from cdprl.codedeps import closure
 from cdprl.config import ConfigError, load_config_files, subset
 from cdprl.errors import CdprlError
 from cdprl.figures import FIGURES
+from cdprl.learner_config import resolve_columns, training_settings
+from cdprl.robot import load_robot
 from cdprl.trajectory import trajectory_names
 
 
@@ -153,24 +155,13 @@ def policy_dataset(policy):
     return kinds[0] if len(kinds) == 1 else "combined"
 
 
-# iql.experiment keys that choose the learner, not IQLConfig fields
-LEARNER_KEYS = ("learner", "d3rlpy")
-
-
 def iql_sets(preset, seed):
-    """``--set KEY=VALUE`` arguments for ``cdprl train``: the config's overrides of the preset."""
-    iql = config["iql"]
-    sets = {k: v for k, v in iql[preset].items() if k not in LEARNER_KEYS}
-    sets.update(
-        epochs=iql["epochs"],
-        steps_per_epoch=iql["steps_per_epoch"],
-        batch_size=iql["batch_size"],
-        hidden=",".join(str(h) for h in iql["hidden"]),
-        threads=iql["torch_threads"],
-        seed=seed,
-    )
-    sets.update(_device_set(iql))
-    return _set_args(sets)
+    """``--set KEY=VALUE`` arguments for ``cdprl train``: the config's settings of the preset's training
+    (cdprl.learner_config.training_settings, column names resolved for the robot)."""
+    try:
+        return _set_args(training_settings(config, preset, seed))
+    except CdprlError as exc:
+        sys.exit(f"cdprl: config error: iql.{preset}: {exc}")
 
 
 def adopt_arg(folder):
@@ -211,7 +202,8 @@ def experiment_train_args(seed):
         **_device_set(iql),
     )
     try:
-        sets.update(settings_from_iql(algo, iql["experiment"]))
+        cables = load_robot(config["lab_robot"]).n_cables
+        sets.update(settings_from_iql(algo, resolve_columns(iql["experiment"], cables)))
     except CdprlError as exc:
         sys.exit(f"cdprl: config error: {exc}")
     return f"train-d3rlpy --algo {algo} --seed {seed} {_set_args(sets)}"

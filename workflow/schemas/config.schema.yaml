@@ -35,6 +35,11 @@ $defs:
     description: robot model NAME (config/robots/NAME.yaml) or a path to a robot YAML
     type: string
     minLength: 1
+  state_column:
+    description: a column of the (extended) observation, by index or by the name of a state part or feature (cdprl.state)
+    anyOf:
+      - {type: integer, minimum: 0}
+      - enum: [encoders_prev, encoders, reference, tensions, action_to_perform, enc_delta, xyz_delta]
   iql_overrides:
     source: "Table 1, §3.5, §3.9 (IQL)"
     unset: "the preset's (cdprl.iql.PRESETS)"
@@ -57,14 +62,14 @@ $defs:
       gemm_precision: {enum: [fp32, bf16x3], description: "the IQL update's GEMMs: fp32, or bf16x3 (each operand split into two bf16 parts, three bf16 products accumulated in fp32; for CPUs with bf16 units, AMX: slower than fp32 without them, see docs/benchmarks.md)", source: "implementation choice"}
       normalize_observations: {type: boolean, description: "standardise observations with the dataset's mean and standard deviation", source: "implementation choice"}
       actor_exclude_obs:
-        description: observation columns the policy does not see (the critics see all); [27, 28, 29] = the action to be performed
+        description: "observation columns the policy does not see (the critics see all): indices or names of state parts and features (cdprl.state: encoders_prev, encoders, reference, tensions, action_to_perform, enc_delta, xyz_delta); [action_to_perform] = the action to be performed"
         type: array
-        items: {type: integer, minimum: 0}
+        items: {$ref: "#/$defs/state_column"}
         uniqueItems: true
       critic_exclude_obs:
-        description: observation columns Q1, Q2 and V do not see (default none)
+        description: "observation columns Q1, Q2 and V do not see (default none): indices or names of state parts and features (cdprl.state)"
         type: array
-        items: {type: integer, minimum: 0}
+        items: {$ref: "#/$defs/state_column"}
         uniqueItems: true
       obs_features:
         description: "derived features appended to the 30-value state (cdprl.features): enc_delta = encoders at t_k - at t_{k-1} (8 columns), xyz_delta = J^+ enc_delta at the home pose (3 columns, the commanded displacement); appended in the listed order from column 30; the exclude lists index into the extended vector"
@@ -105,14 +110,14 @@ $defs:
       gemm_precision: {enum: [fp32, bf16x3], description: "the IQL update's GEMMs: fp32, or bf16x3 (each operand split into two bf16 parts, three bf16 products accumulated in fp32; for CPUs with bf16 units, AMX: slower than fp32 without them, see docs/benchmarks.md)", source: "implementation choice"}
       normalize_observations: {type: boolean, description: "standardise observations with the dataset's mean and standard deviation", source: "implementation choice"}
       actor_exclude_obs:
-        description: observation columns the policy does not see (the critics see all); [27, 28, 29] = the action to be performed
+        description: "observation columns the policy does not see (the critics see all): indices or names of state parts and features (cdprl.state: encoders_prev, encoders, reference, tensions, action_to_perform, enc_delta, xyz_delta); [action_to_perform] = the action to be performed"
         type: array
-        items: {type: integer, minimum: 0}
+        items: {$ref: "#/$defs/state_column"}
         uniqueItems: true
       critic_exclude_obs:
-        description: observation columns Q1, Q2 and V do not see (default none)
+        description: "observation columns Q1, Q2 and V do not see (default none): indices or names of state parts and features (cdprl.state)"
         type: array
-        items: {type: integer, minimum: 0}
+        items: {$ref: "#/$defs/state_column"}
         uniqueItems: true
       obs_features:
         description: "derived features appended to the 30-value state (cdprl.features): enc_delta = encoders at t_k - at t_{k-1} (8 columns), xyz_delta = J^+ enc_delta at the home pose (3 columns, the commanded displacement); appended in the listed order from column 30; the exclude lists index into the extended vector"

@@ -53,7 +53,6 @@ from typing import Any
 from cdprl.errors import CdprlError
 
 CONFIG = "config/config.yaml"
-LEARNER_KEYS = ("learner", "d3rlpy")  # iql.<preset> keys that choose the learner, not IQLConfig fields
 # benchmark folder of each rule (workflow/rules/*.smk): the stages a results record sums wall time over
 STAGE_OF_RULE = {
     "robot": "robot",
@@ -282,18 +281,9 @@ def _timed(fn: Callable[[], Any]) -> float:
 
 
 def _iql_config(cfg: dict[str, Any], name: str):
-    from cdprl.iql import preset
+    from cdprl.learner_config import iql_config
 
-    iql = cfg["iql"]
-    sets = {k: v for k, v in iql[name].items() if k not in LEARNER_KEYS}
-    sets["actor_exclude_obs"] = tuple(sets.get("actor_exclude_obs", ()))
-    return preset(
-        name,
-        **sets,
-        batch_size=int(iql["batch_size"]),
-        hidden=tuple(int(h) for h in iql["hidden"]),
-        threads=int(iql["torch_threads"]),
-    )
+    return iql_config(cfg, name)
 
 
 def _iql_rate(data, config, steps: int) -> float:
