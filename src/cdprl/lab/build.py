@@ -48,6 +48,7 @@ from cdprl.lab.recordings import (
 )
 from cdprl.mdp import reward_mm
 from cdprl.rollout import Episode
+from cdprl.state import cables, layout
 
 __all__ = [
     "REPORT_COLUMNS",
@@ -194,9 +195,9 @@ def episode_from_logs(plc, mocap, loop: LoopLog, match, dt_plc: float, bound: fl
     sl = slice(k0, n + 1)
     t, p, p_ref, comp, obs, act = t[sl], p[sl], p_ref[sl], comp[sl], obs[sl], act[k0:n]
     n -= k0
-    exe = obs[:n, 27:30] * bound
+    parts = layout(cables(obs.shape[1]))
+    exe = obs[:n, parts["action_to_perform"]] * bound
     rewards = reward_mm(p[1:], p_ref[1:], exe, c)
-    m = (obs.shape[1] - 6) // 3  # 30 = 3 m + 6
     return Episode(
         t=t,
         observations=obs[: n + 1],
@@ -207,8 +208,8 @@ def episode_from_logs(plc, mocap, loop: LoopLog, match, dt_plc: float, bound: fl
         p_ref=p_ref,
         p_cmd=p_ref + comp,
         act_cum=comp,
-        encoders=obs[: n + 1, m : 2 * m],
-        tensions=obs[: n + 1, 2 * m + 3 : 3 * m + 3],
+        encoders=obs[: n + 1, parts["encoders"]],
+        tensions=obs[: n + 1, parts["tensions"]],
         homing=np.zeros(n + 1, bool),
     )
 
