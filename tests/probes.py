@@ -60,6 +60,7 @@ PROBES: dict[str, tuple[str, str]] = {
     "test_a_read_only_output_folder_is_refused_before_the_compute": ("files", "clear"),
     "test_the_dataset_kind_must_fit_the_preset_and_the_controller": ("files", "clear"),
     "test_action_scale_m_is_covered_by_the_content_hash": ("files", "clear"),
+    "test_the_collection_kind_is_covered_by_the_content_hash": ("files", "clear"),
     "test_sidecar_act_dim_and_hidden_are_checked": ("files", "clear"),
     "test_a_truncated_checkpoint_is_one_line": ("files", "clear"),
     "test_non_finite_behaviour_settings_are_refused": ("files", "clear"),

@@ -47,7 +47,7 @@ def test_round_trip(tmp_path):
     assert ds.attrs["config"] == attrs["config"] and ds.attrs["seed"] == 0
     assert ds.attrs["action_scale_m"] == pytest.approx(3e-4)
     assert isinstance(ds.attrs["packages"], dict) and "numpy" in ds.attrs["packages"]
-    assert ds.content_hash == content_hash(arrays, infos, 3e-4)
+    assert ds.content_hash == content_hash(arrays, infos, 3e-4, ())
     assert not list(tmp_path.glob(".*tmp"))  # atomic: no temporary left behind
 
 

@@ -894,12 +894,12 @@ def test_action_scale_m_is_covered_by_the_content_hash(tmp_path):
     p = tmp_path / "d.h5"
     arrays, infos, attrs = synthetic_dataset(n_episodes=2, steps=20)
     digest = write_dataset(p, arrays, infos, attrs)
-    assert digest == content_hash(arrays, infos, 3e-4) != content_hash(arrays, infos, 6e-4)
+    assert digest == content_hash(arrays, infos, 3e-4, ()) != content_hash(arrays, infos, 6e-4, ())
     with h5py.File(p, "r+") as f:
-        assert f.attrs["format_version"] == 2
+        assert f.attrs["format_version"] == 3
         f.attrs["action_scale_m"] = 6e-4  # twice the metres per unit action: the arrays are unchanged
     with pytest.raises(
-        CdprlError, match=r"content hash mismatch: the arrays or action_scale_m were modified"
+        CdprlError, match=r"content hash mismatch: the arrays, action_scale_m or kind were modified"
     ):
         read_dataset(p)
     with h5py.File(p, "r+") as f:  # a version-1 file (hash of the arrays alone) is still read
@@ -1041,3 +1041,30 @@ def test_explicit_reward_settings_under_a_total_transform_are_refused(tmp_path, 
         check_reward_settings("sim", {"reward_transform": (1.0, 0.0), "reward_shift": 0.0})
     check_reward_settings("experiment", {"reward_transform": None, "reward_scale": 2.0})  # no total: used
     check_reward_settings("sim", {"reward_scale": 2.0, "reward_shift": 0.5})
+
+
+def test_the_collection_kind_is_covered_by_the_content_hash(tmp_path):
+    """A dataset whose recorded kind is edited (a simulation dataset passed off as the experiment's) no
+    longer reads; one written before the hash covered the kind (version 2) still reads, and a training
+    recorded on it names the same data (Dataset.identity_hashes)."""
+    import h5py
+
+    from cdprl.dataset import content_hash, read_dataset, synthetic_dataset, write_dataset
+
+    p = tmp_path / "d.h5"
+    arrays, infos, attrs = synthetic_dataset(n_episodes=2, steps=20)
+    attrs["config"] = {"kind": "linear", "mdp": {"action_bound_m": 3e-4}}
+    digest = write_dataset(p, arrays, infos, attrs)
+    assert digest == content_hash(arrays, infos, 3e-4, ["linear"]) != content_hash(arrays, infos, 3e-4)
+    with h5py.File(p, "r+") as f:
+        cfg = json.loads(f.attrs["config"])
+        f.attrs["config"] = json.dumps({**cfg, "kind": "experiment"}, sort_keys=True)
+    with pytest.raises(CdprlError, match=r"content hash mismatch: the arrays, action_scale_m or kind"):
+        read_dataset(p)
+    with h5py.File(p, "r+") as f:  # as version 2 wrote it: the hash of the arrays and the scale
+        f.attrs["config"] = json.dumps(cfg, sort_keys=True)
+        f.attrs["format_version"] = 2
+        f.attrs["content_hash"] = content_hash(arrays, infos, 3e-4)
+    old = read_dataset(p)
+    write_dataset(tmp_path / "new.h5", arrays, infos, attrs)
+    assert old.content_hash in read_dataset(tmp_path / "new.h5").identity_hashes()

@@ -73,7 +73,7 @@ def manifest_refusal(source: Path, names: list[str]) -> str | None:
 
 
 def identity_refusal(
-    source: Path, meta: dict[str, Any], config: dict[str, Any], content_hash: str, skip: tuple[str, ...]
+    source: Path, meta: dict[str, Any], config: dict[str, Any], data: set[str], skip: tuple[str, ...]
 ) -> str | None:
     """Why the recorded training with metadata ``meta`` (its config, dataset hash and torch) is not this
     one, or None."""
@@ -84,7 +84,7 @@ def identity_refusal(
     change = config_change(meta.get("config", {}), config, skip=skip)
     if change is not None:
         return f"{source}: trained with another '{change[0]}' ({change[1]!r}, this run {change[2]!r})"
-    if meta.get("content_hash") != content_hash:
+    if meta.get("content_hash") not in data:
         return f"{source}: trained on another dataset (content hash differs)"
     if meta.get("torch") != torch.__version__:
         return f"{source}: trained by torch {meta.get('torch')!r}, this run {torch.__version__!r}"
@@ -167,7 +167,7 @@ def _carried(source: Path) -> tuple[dict[str, Any], Rows]:
 
 
 def adoption_refusal(
-    source: Path, config: dict[str, Any], content_hash: str, replay: Callable[[], Rows]
+    source: Path, config: dict[str, Any], data: set[str], replay: Callable[[], Rows]
 ) -> tuple[str | None, str]:
     """(why ``source`` is not adopted or None, its kind: ``"finished"`` or ``"carried"``); ``replay``
     gives this code's first log rows of the training (:func:`cdprl.training.replay`)."""
@@ -194,7 +194,7 @@ def adoption_refusal(
     except (OSError, ValueError, AttributeError) as exc:
         return f"{source}: unreadable ({' '.join(str(exc).split())})", kind
     skip = ("epochs", "device") if kind == "carried" else ("device",)
-    why = why or identity_refusal(source, meta, config, content_hash, skip)
+    why = why or identity_refusal(source, meta, config, data, skip)
     rtol = replay_tolerance(meta, config)
     return why or replay_refusal(source, recorded, replay(), TIMING_COLUMNS, rtol), kind
 
@@ -203,7 +203,7 @@ def adopt_training(
     source: str | os.PathLike,
     out: Path,
     config: dict[str, Any],
-    content_hash: str,
+    data: set[str],
     replay: Callable[[], Rows],
 ) -> str | None:
     """Adopt the recorded training ``source`` into ``out`` (see the module docstring): ``"finished"``
@@ -217,7 +217,7 @@ def adopt_training(
     if not source.is_dir():
         print(f"cdprl train: nothing to adopt at {source} (no such folder); training", file=sys.stderr)
         return None
-    why, kind = adoption_refusal(source, config, content_hash, replay)
+    why, kind = adoption_refusal(source, config, data, replay)
     if why is not None:
         print(f"cdprl train: not adopted: {why}; training", file=sys.stderr)
         return None
@@ -274,7 +274,7 @@ def train_or_adopt(
     if adopt is None:
         return fit(ds, out, config, progress, resume)
     kind = adopt_training(
-        adopt, out, config.to_dict(), ds.content_hash, lambda: replay(ds, config, REPLAY_EPOCHS)
+        adopt, out, config.to_dict(), ds.identity_hashes(), lambda: replay(ds, config, REPLAY_EPOCHS)
     )
     if kind == "finished":
         rows = read_log(out / "log.csv", config.epochs)

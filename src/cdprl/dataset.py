@@ -28,7 +28,7 @@ import hashlib
 import json
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -42,7 +42,8 @@ from cdprl.provenance import git_state, package_versions
 
 # 2: the content hash covers action_scale_m (the metres an action means); files of version 1 are read with
 # the version-1 hash (the arrays alone)
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3  # 3: the content hash covers the collection kinds too (2: action_scale_m, 1: arrays)
+READ_VERSIONS = (1, 2, 3)
 # Fixed order of the top-level arrays; the content hash walks them in this order, then infos/ sorted by name.
 ARRAY_KEYS: tuple[str, ...] = (
     "observations",
@@ -117,6 +118,15 @@ class Dataset:
     def content_hash(self) -> str:
         return str(self.attrs["content_hash"])
 
+    def identity_hashes(self) -> set[str]:
+        """The hashes a recorded training may name these data by: the content hash, and the version-2
+        hash of the same arrays and action scale (written before the hash covered the kinds), so a
+        training recorded then is still this data's (:mod:`cdprl.adopt`, a resumed checkpoint)."""
+        return {
+            self.content_hash,
+            content_hash(self.arrays(), self.infos, float(self.attrs["action_scale_m"])),
+        }
+
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: getattr(self, k) for k in ARRAY_KEYS}
 
@@ -125,10 +135,14 @@ class Dataset:
 
 
 def content_hash(
-    arrays: Mapping[str, np.ndarray], infos: Mapping[str, np.ndarray], action_scale_m: float | None
+    arrays: Mapping[str, np.ndarray],
+    infos: Mapping[str, np.ndarray],
+    action_scale_m: float | None,
+    kinds: Iterable[str] | None = None,
 ) -> str:
     """sha256 over (name, dtype, shape, C-order little-endian bytes) of every array, in a fixed key order,
-    then ``action_scale_m`` [m per unit action] as a float64 (``None``: the version-1 hash, arrays only).
+    then ``action_scale_m`` [m per unit action] as a float64 (``None``: the version-1 hash, arrays only),
+    then the collection ``kinds`` (:func:`dataset_kinds`, sorted; ``None``: the version-2 hash).
 
     Depends on the contents only: not on HDF5 chunking, compression, timestamps or attribute order.
     """
@@ -136,6 +150,8 @@ def content_hash(
     items = [(k, arrays[k]) for k in ARRAY_KEYS] + [(f"infos/{k}", infos[k]) for k in sorted(infos)]
     if action_scale_m is not None:
         items.append(("action_scale_m", np.float64(action_scale_m)))
+    if kinds is not None:
+        items.append(("kinds", np.frombuffer(",".join(sorted(kinds)).encode(), dtype=np.uint8)))
     for name, a in items:
         a = np.ascontiguousarray(a)
         a = a.astype(a.dtype.newbyteorder("<"), copy=False)
@@ -305,7 +321,7 @@ def write_dataset(
     dec = {k: (json.loads(v) if k in JSON_ATTRS and isinstance(v, str) else v) for k, v in attrs.items()}
     ds = Dataset(**arr, infos=inf, attrs=dec, path=path)
     validate(ds)
-    digest = content_hash(arr, inf, float(dec["action_scale_m"]))
+    digest = content_hash(arr, inf, float(dec["action_scale_m"]), dataset_kinds(dec.get("config")))
     if "content_hash" in dec and dec["content_hash"] != digest:
         raise _fail(path, "given 'content_hash' does not match the arrays")
     opts: dict[str, Any] = {}
@@ -450,11 +466,12 @@ def read_dataset(path: str | os.PathLike, check_hash: bool = True) -> Dataset:
     ds = Dataset(**arr, infos=infos, attrs=attrs, path=path)
     validate(ds)
     version = attrs.get("format_version", 1)
-    if not isinstance(version, int) or isinstance(version, bool) or version not in (1, FORMAT_VERSION):
-        raise _fail(path, f"format_version {version!r}: this cdprl reads versions 1 and {FORMAT_VERSION}")
+    if not isinstance(version, int) or isinstance(version, bool) or version not in READ_VERSIONS:
+        raise _fail(path, f"format_version {version!r}: this cdprl reads versions {list(READ_VERSIONS)}")
     scale = float(attrs["action_scale_m"]) if version >= 2 else None
-    if check_hash and content_hash(arr, infos, scale) != attrs["content_hash"]:
-        covered = "arrays or action_scale_m" if version >= 2 else "arrays"
+    kinds = dataset_kinds(attrs.get("config")) if version >= 3 else None
+    if check_hash and content_hash(arr, infos, scale, kinds) != attrs["content_hash"]:
+        covered = {1: "arrays", 2: "arrays or action_scale_m"}.get(version, "arrays, action_scale_m or kind")
         raise _fail(path, f"content hash mismatch: the {covered} were modified or the file is corrupt")
     return ds
 

@@ -424,9 +424,9 @@ def open_run(ds: Dataset, out: Path, config: IQLConfig, resume: bool | str) -> R
     }
     run = Run(ds, out, config, data, iql, gen, eval_batch, meta, [], 0, None)
     if resume == "if_compatible":
-        checked = _compatible_checkpoint(out, meta, config.epochs)
+        checked = _compatible_checkpoint(out, meta, config.epochs, ds.identity_hashes())
     else:
-        checked = _resumable_checkpoint(out, meta, config.epochs) if resume else None
+        checked = _resumable_checkpoint(out, meta, config.epochs, ds.identity_hashes()) if resume else None
     if checked is not None:
         prev, run.rows = checked
         run.start = run.last_good = load_checkpoint(out, iql, gen, prev)["epoch"]
@@ -546,12 +546,12 @@ def _resumed_log(prev: dict[str, Any], out: Path) -> list[dict[str, Any]]:
 
 
 def _resumable_checkpoint(
-    out: Path, meta: dict[str, Any], epochs: int
+    out: Path, meta: dict[str, Any], epochs: int, data: set[str]
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """out/checkpoint.json's metadata and its epochs' log rows if this run (``meta``, ``epochs``) can
     resume it; else CdprlError."""
     prev = read_checkpoint_meta(out / "checkpoint.json")
-    _check_resumable(prev, meta, out)
+    _check_resumable(prev, meta, out, data)
     rows = _resumed_log(prev, out)
     if int(prev.get("epoch", 0)) > epochs:
         raise CdprlError(f"{out}/checkpoint.json: already at epoch {prev.get('epoch')} > epochs = {epochs}")
@@ -559,12 +559,12 @@ def _resumable_checkpoint(
 
 
 def _compatible_checkpoint(
-    out: Path, meta: dict[str, Any], epochs: int
+    out: Path, meta: dict[str, Any], epochs: int, data: set[str]
 ) -> tuple[dict[str, Any], list[dict[str, Any]]] | None:
     """As :func:`_resumable_checkpoint` if this run can resume the checkpoint; otherwise None, and the
     checkpoint is removed (with the tensor files and the log it belongs to) so the run starts afresh."""
     try:
-        return _resumable_checkpoint(out, meta, epochs)
+        return _resumable_checkpoint(out, meta, epochs, data)
     except CdprlError as exc:
         print(f"cdprl train: {exc}; starting afresh", file=sys.stderr)
     (out / "checkpoint.json").unlink()
@@ -573,8 +573,8 @@ def _compatible_checkpoint(
     return None
 
 
-def _check_resumable(prev: dict[str, Any], meta: dict[str, Any], out: Path) -> None:
-    if prev.get("dataset_content_hash") != meta["dataset_content_hash"]:
+def _check_resumable(prev: dict[str, Any], meta: dict[str, Any], out: Path, data: set[str]) -> None:
+    if prev.get("dataset_content_hash") not in data:  # Dataset.identity_hashes
         raise CdprlError(f"{out}/checkpoint.json: was trained on another dataset (content hash differs)")
     change = config_change(prev.get("config", {}), meta["config"], skip=("epochs", "device"))
     if change is not None:  # a checkpoint is device-independent (CPU tensors)

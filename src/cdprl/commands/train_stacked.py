@@ -81,7 +81,7 @@ def adopted(dataset: str, out: str, config: Any, source: str | None) -> bool:
         return False
     ds = read_dataset(dataset)
     kind = adopt_training(
-        source, Path(out), config.to_dict(), ds.content_hash, lambda: replay(ds, config, REPLAY_EPOCHS)
+        source, Path(out), config.to_dict(), ds.identity_hashes(), lambda: replay(ds, config, REPLAY_EPOCHS)
     )
     return kind == "finished"
 
