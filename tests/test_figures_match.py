@@ -53,8 +53,16 @@ def test_figures_match_baseline(ci_run, tmp_path):
 @pytest.mark.slow
 def test_summary_and_runs_index(ci_run):
     summary = (ci_run / "summary.md").read_text()
-    assert "## Claim C1: **" in summary
-    assert any(v in summary for v in ("REPRODUCED", "NOT REPRODUCED"))
+    # the CI profile's verdicts (2 epochs of 20 steps: no policy beats open loop, no flat curve to judge)
+    expected = {
+        "C1": "NOT REPRODUCED",
+        "C2": "NOT REPRODUCED",
+        "C3": "NOT REPRODUCED",
+        "C4": "NOT EVALUATED",
+        "G": "DOES NOT HOLD",
+    }
+    for claim, verdict in expected.items():
+        assert f"## Claim {claim}: **{verdict}**" in summary, (claim, verdict)
     runs = (ci_run / "runs.csv").read_text().splitlines()
     assert runs[0].startswith("run,type,label,seed")
     assert any(r.startswith("train/combined/seed1,") for r in runs)
