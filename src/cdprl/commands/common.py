@@ -61,3 +61,8 @@ def check_outputs(
                 f"{out}: cannot write the output: folder {probe} is not writable ({exc.strerror or exc}); "
                 "nothing was computed"
             ) from None
+
+
+def add_set_argument(p: argparse.ArgumentParser, help_: str) -> None:
+    """The repeatable ``--set KEY=VALUE`` of the training commands (parsed into ``args.overrides``)."""
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help=help_)

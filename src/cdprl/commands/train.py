@@ -24,6 +24,7 @@ import typing
 from pathlib import Path
 from typing import Any
 
+from cdprl.commands.common import add_set_argument
 from cdprl.errors import CdprlError
 from cdprl.iql import PRESETS, IQLConfig, preset
 
@@ -34,13 +35,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dataset", required=True, help="offline-RL dataset (HDF5, cdprl.dataset format)")
     p.add_argument("--preset", required=True, choices=sorted(PRESETS), help="paper hyperparameters")
     p.add_argument("--out", required=True, help="output directory (log.csv, checkpoints, policy.*)")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override an IQLConfig field (repeatable), e.g. --set epochs=10 --set beta=0.2",
+    add_set_argument(
+        p,
+        "override an IQLConfig field (repeatable), e.g. --set epochs=10 --set beta=0.2",
     )
     how = p.add_mutually_exclusive_group()
     how.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.json")

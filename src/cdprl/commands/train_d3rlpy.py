@@ -13,7 +13,7 @@ import argparse
 import json
 from typing import Any
 
-from cdprl.commands.common import check_outputs
+from cdprl.commands.common import add_set_argument, check_outputs
 from cdprl.commands.train import _parse_value
 from cdprl.errors import CdprlError
 
@@ -30,13 +30,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="the domain the policy is for, checked against the dataset's recorded kind (default "
         "experiment, the iql.experiment.learner branch; custom takes any dataset)",
     )
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="a setting or d3rlpy config field (repeatable), e.g. --set steps=5000 --set batch_size=512",
+    add_set_argument(
+        p,
+        "a setting or d3rlpy config field (repeatable), e.g. --set steps=5000 --set batch_size=512",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--prov", help="provenance sidecar (JSON) to write once the policy is exported")

@@ -23,18 +23,15 @@ import shlex
 from pathlib import Path
 from typing import Any
 
+from cdprl.commands.common import add_set_argument
 from cdprl.errors import CdprlError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--commands", required=True, help="file of `cdprl train ...` lines")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="an IQLConfig override for every job, after its own (e.g. --set device=cuda)",
+    add_set_argument(
+        p,
+        "an IQLConfig override for every job, after its own (e.g. --set device=cuda)",
     )
     p.add_argument("--no-progress", action="store_true", help="no per-epoch line")
 
