@@ -28,14 +28,24 @@ ROOT = Path(__file__).resolve().parents[1]
 BEFORE = json.loads((ROOT / "tests" / "data" / "profiles_before_overlay.json").read_text())["profiles"]
 
 
+def _columns_resolved(cfg: dict) -> dict:
+    """``cfg`` with the iql column lists as indices (the configs name the state's parts since, the
+    frozen files give indices: cdprl.learner_config.resolve_columns)."""
+    from cdprl.learner_config import resolve_columns
+
+    for preset in ("sim", "experiment"):
+        cfg["iql"][preset] = resolve_columns(cfg["iql"][preset], 8)
+    return cfg
+
+
 @pytest.mark.parametrize("name", ["quick", "ci"])
 def test_profile_overlay_gives_the_complete_files_effective_config(name):
-    want = load_config(copy.deepcopy(BEFORE[name]))
+    want = _columns_resolved(load_config(copy.deepcopy(BEFORE[name])))
     profile = ROOT / "config" / f"{name}.yaml"
-    assert load_config(profile) == want  # the CLI: one file and its base
+    assert _columns_resolved(load_config(profile)) == want  # the CLI: one file and its base
     full = ROOT / "config" / "config.yaml"
-    assert load_config_files([full, profile]) == want  # the workflow: configfile: + --configfile
-    assert load_config_files([profile]) == want  # --replace-workflow-config: the base still comes first
+    assert _columns_resolved(load_config_files([full, profile])) == want  # configfile: + --configfile
+    assert _columns_resolved(load_config_files([profile])) == want  # --replace-workflow-config
     raw = read_yaml(profile)
     assert raw["base"] == "config.yaml" and len(raw) < len(read_yaml(full))
 
