@@ -305,10 +305,12 @@ def test_an_unfinished_training_is_carried_and_a_later_record_only_gains(tmp_pat
     train(data, run, preset("sim", **tiny, epochs=2), progress=False)
     for name in ("policy.safetensors", "policy.json"):
         (run / name).unlink()  # under way: no policy yet
+    other = res / "designs" / "x" / "lab" / "policies" / "experiment" / "seed0"  # another run's tree
+    shutil.copytree(run, other)
     assert _cdprl("record", "--from", str(res), "--to", str(out), "--partial").returncode == 0
     rec = json.loads((out / "record.json").read_text())
     folder = "sim/policies/linear/seed0"
-    assert rec["trainings"]["carried"][folder]["epoch"] == 2
+    assert list(rec["trainings"]["carried"]) == [folder] and rec["trainings"]["carried"][folder]["epoch"] == 2
     assert {f"outputs/{folder}/checkpoint.json", f"outputs/{folder}/{PACKED}"} <= set(rec["files"])
     assert all(rec["sha256"][f] == sha256_file(out / f) for f in rec["files"])
     assert "| sim/policies/linear/seed0 | 2 / 2 |" in (out / "summary.md").read_text()

@@ -340,19 +340,22 @@ def kept_trainings(results: Path, to: Path, earlier: dict[str, Any], done: list[
 def carry_trainings(
     results: Path, dest: Path, status: dict[str, Any], skip: set[str] = frozenset()
 ) -> dict[str, dict[str, int]]:
-    """Pack the checkpoint of every training under ``results`` that has not finished (its policy is not a
-    done output) into the same folder under ``dest`` (:func:`cdprl.carry.pack`), but the folders ``skip``;
+    """Pack the checkpoint of every training of this run (a train-stage output folder of the workflow) that
+    has not finished (its policy is not a done output) into the same folder under ``dest``
+    (:func:`cdprl.carry.pack`), but the folders ``skip``; a checkpoint in another run's tree under
+    ``results`` (e.g. the design's ``results/designs/...``) is that run's record's.
     returns, by folder relative to ``results``, its epoch, epochs and packed size [bytes]. A running
     training is packed at its last finished epoch."""
     import torch
 
     done = set(finished_folders(status)) | set(skip)
+    rels = [*status["_done_outputs"].get("train", []), *status["missing_outputs"].get("train", [])]
+    folders = {Path(p).parent.as_posix() for p in rels if Path(p).name == "policy.safetensors"}
     out: dict[str, dict[str, int]] = {}
-    for ckpt in sorted(results.rglob("checkpoint.json")):
-        rel = ckpt.parent.relative_to(results).as_posix()
-        if rel in done:
-            continue  # finished (its policy folder is recorded whole), or further along in the record
-        meta = pack(ckpt.parent, dest / rel, torch_version=torch.__version__)
+    for rel in sorted(folders - done):  # this run's trainings only (not another run's tree inside it)
+        if not (results / rel / "checkpoint.json").is_file():
+            continue
+        meta = pack(results / rel, dest / rel, torch_version=torch.__version__)
         epochs = int(meta.get("config", {}).get("epochs", 0))
         out[rel] = {"epoch": int(meta["epoch"]), "epochs": epochs, "packed_bytes": meta["packed"]["bytes"]}
     return out
