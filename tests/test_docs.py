@@ -1,4 +1,4 @@
-"""README.md and docs/benchmarks.md name only what exists: relative links, repository paths, cdprl modules."""
+"""README.md and the docs pages name only what exists: relative links, repository paths, cdprl modules."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-DOCS = ("README.md", "docs/benchmarks.md")
+DOCS = ("README.md", "docs/benchmarks.md", "docs/design.md")
 # top-level entries of the repository a document may name (results/ is generated, never checked)
 TRACKED = ("src/", "config/", "docs/", "tests/", "workflow/", "profiles/", "envs/", ".ci/")
 FILES = ("Snakefile", "Makefile", "setup.py", "pyproject.toml")
@@ -85,15 +85,31 @@ def test_named_cdprl_modules_exist(doc):
     assert not missing, f"{doc}: names cdprl modules or attributes that do not exist: {missing}"
 
 
+def _module_map() -> str:
+    """docs/design.md's "Module map" section, up to the next section or the end."""
+    text = (ROOT / "docs" / "design.md").read_text()
+    start = text.index("\n## 8. Module map")
+    end = text.find("\n## ", start + 1)
+    return text[start:] if end < 0 else text[start:end]
+
+
 def test_design_map_names_every_module():
-    """The README's Design section lists every module and sub-package of src/cdprl."""
-    text = (ROOT / "README.md").read_text()
-    design = text[text.index("\n## Design") : text.index("\n## ", text.index("\n## Design") + 1)]
+    """docs/design.md's module map lists every module and sub-package of src/cdprl."""
+    design = _module_map()
     pkg = ROOT / "src" / "cdprl"
     names = {p.name for p in pkg.glob("*.py") if p.name != "__init__.py"} | {"drives.pyx"}
     names |= {p.name + "/" for p in pkg.iterdir() if (p / "__init__.py").exists()}
     missing = sorted(n for n in names if n not in design)
-    assert not missing, f"README Design section omits: {missing}"
+    assert not missing, f"docs/design.md module map omits: {missing}"
+
+
+def test_design_names_every_subcommand():
+    """docs/design.md names every sub-command of `cdprl` (cdprl.cli.COMMANDS), as a whole word."""
+    from cdprl.cli import COMMANDS
+
+    text = (ROOT / "docs" / "design.md").read_text()
+    missing = sorted(n for n in COMMANDS if not re.search(rf"(?<![\w-]){re.escape(n)}(?![\w-])", text))
+    assert not missing, f"docs/design.md omits cdprl sub-commands: {missing}"
 
 
 def test_path_finder_sees_paths_in_prose_and_commands():
