@@ -10,7 +10,17 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-DOCS = ("README.md", "docs/benchmarks.md", "docs/design.md")
+DOCS = (
+    "README.md",
+    "docs/benchmarks.md",
+    "docs/design.md",
+    "docs/results.md",
+    "docs/study.md",
+    "docs/deviations.md",
+    "docs/record.md",
+    "docs/hardware.md",
+    "docs/running.md",
+)
 # top-level entries of the repository a document may name (results/ is generated, never checked)
 TRACKED = ("src/", "config/", "docs/", "tests/", "workflow/", "profiles/", "envs/", ".ci/")
 FILES = ("Snakefile", "Makefile", "setup.py", "pyproject.toml")
