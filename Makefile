@@ -44,7 +44,7 @@ record: env  # the results record of `make reproduce`: the paper-faithful run, t
 	$(BIN)/cdprl record --from $(DESIGN_OUT) --to docs/results/paper/designs/$(notdir $(DESIGN_OUT)) \
 	  --partial $(DESIGN_RUN)
 
-# the committed record's run, continued across sittings and machines (README "Trainings carry over"):
+# the committed record's run, continued across sittings and machines (docs/record.md "Trainings carry over"):
 # `make record-continue` runs `make reproduce` against the record in the background, detached from the
 # shell (finished trainings copied, carried ones resumed, the rest trained; the paper-faithful run first,
 # the design after it); `make record-save` records every training's progress, ready to commit

@@ -155,8 +155,9 @@ iql:                            # Table 1
     beta_convention: inverse_temperature   # exp(beta A) (IQL paper); ablation beta_temperature: exp(A / beta)
     expectile: 0.85
     exp_adv_clip: 100.0
-    # DEVIATION (README "Deviations from the paper, and why (measured)"): the policy does not see the
-    # "action to be performed" (state part 5, columns 27-29); the critics see the whole 30-value state.
+    # DEVIATION (docs/deviations.md "Deviations from the paper, and why (measured)"): the policy does not
+    # see the "action to be performed" (state part 5, columns 27-29); the critics see the whole 30-value
+    # state.
     # With it, the policy copies its previous action and the integrated compensation drifts.
     # Ablation paper_actor_state restores the paper's policy input.
     actor_exclude_obs: [action_to_perform]
@@ -169,8 +170,9 @@ iql:                            # Table 1
     beta_convention: inverse_temperature
     expectile: 0.85
     exp_adv_clip: 100.0
-    # DEVIATION (README "Deviations from the paper, and why (measured)"): the policy does not see the
-    # "action to be performed" (state part 5, columns 27-29); the critics see the whole 30-value state.
+    # DEVIATION (docs/deviations.md "Deviations from the paper, and why (measured)"): the policy does not
+    # see the "action to be performed" (state part 5, columns 27-29); the critics see the whole 30-value
+    # state.
     # With it, the policy copies its previous action and the integrated compensation drifts.
     # Ablation paper_actor_state restores the paper's policy input.
     actor_exclude_obs: [action_to_perform]

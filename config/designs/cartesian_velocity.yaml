@@ -8,7 +8,7 @@
 # cycle in Cartesian coordinates (derived feature xyz_delta = J^+ (encoders at t_k - at t_{k-1}), J the
 # nominal length Jacobian at home; state columns 30-32 of the extended vector); the critics (Q1, Q2, V)
 # read that and the reference position when the decided action completes (columns 16-18).
-# Why (measured; README "Learned compensation on the lab twin: the study"):
+# Why (measured; docs/study.md "Learned compensation on the lab twin: the study"):
 # (1) eq. (15) explores once per episode, and the
 # encoders, tensions and the action to be performed reveal the episode's m, so critics that read them
 # cannot rank the actions of a state (advantage ~ 0, kNN action diversity 0.04) and a policy that reads

@@ -8,7 +8,7 @@
 #   snakemake --cores 2 --configfile config/quick.yaml config/designs/cartesian_velocity_dirs.yaml \
 #     -- results/designs/cartesian_velocity_dirs/tables/lab_table.csv
 #
-# Why (measured; README "Learned compensation on the lab twin: the study"):
+# Why (measured; docs/study.md "Learned compensation on the lab twin: the study"):
 # with the 5 paths the data are 10 thin curves in the
 # policy's 3-value input space; the test line's inputs lie ~30x the data's own spacing from every
 # dataset state (median nearest distance 0.064 vs 0.002, normalised), the data nearest to them ask for

@@ -14,7 +14,7 @@
 #   the encoders, tensions or the action to be performed, from which the episode's m can be read;
 # - beta 20 instead of 5: with critics blind to m the advantage is the one-step reward difference
 #   (std ~0.15 = 0.04 x ~4 mm), and beta sets how sharply AWR prefers the better-compensating m.
-# Why (measured; README "Learned compensation on the lab twin: the study"):
+# Why (measured; docs/study.md "Learned compensation on the lab twin: the study"):
 # H7 (2 x 256 gain network, beta 5) 0.80 of
 # open loop; H7-ctrl (critics that read m) 0.95; H7-beta20 0.45 on the test line but 0.97 on the
 # held-out lines: a 2 x 256 gain network is arbitrary away from the 5 training paths; an affine gain

@@ -14,7 +14,7 @@
 #   which the episode's m can be read;
 # - beta 50 instead of 5: with critics blind to m the advantage is the one-step reward difference
 #   (std ~0.15 = 0.04 x ~4 mm), and beta sets how sharply AWR prefers the better-compensating m.
-# Why (measured; README "Learned compensation on the lab twin: the study"):
+# Why (measured; docs/study.md "Learned compensation on the lab twin: the study"):
 # the gain network is arbitrary off the training paths (H7-beta20: held-out lab lines 0.97 of open
 # loop), the affine gain less so (H8: 0.68, one line 1.16); the lab robot's error is close to linear
 # in the displacement (a constant m* gets 0.85 mm on the test line).

@@ -11,7 +11,7 @@
 #   position when the decided action completes (state columns 16-18): a position-scheduled gain;
 # - the critics (Q1, Q2, V) read that reference position and xyz_delta (extended columns 30-32), as in
 #   design cartesian_velocity.
-# Why (measured; README "Learned compensation on the lab twin: the study"):
+# Why (measured; docs/study.md "Learned compensation on the lab twin: the study"):
 # with the tanh mean the policy's action at
 # rest or on an unseen direction of motion is whatever the network extrapolates, and on the test line
 # a small bias per 40 ms cycle integrates into the cumulative compensation (H6-xyz: x at -0.10 mm per

@@ -8,7 +8,7 @@
 # position when the decided action completes (state columns 16-18) and the cable velocities over the
 # last action cycle (derived feature enc_delta = encoders at t_k - encoders at t_{k-1}, columns 30-37),
 # instead of the encoders, tensions and the action to be performed.
-# Why (measured; README "Learned compensation on the lab twin: the study"):
+# Why (measured; docs/study.md "Learned compensation on the lab twin: the study"):
 # eq. (15) explores once per
 # episode, so the absolute encoders reveal the cumulative compensation and with it the episode's m; a
 # critic that reads m values every action of an episode alike (advantages ~ 0) and an actor that reads

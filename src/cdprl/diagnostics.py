@@ -6,8 +6,8 @@ network (2 x 256 MLP, tanh; the same observation normalisation) by mean-squared 
 in closed loop on every training and validation trajectory of that kind. If the clone fits the data almost
 exactly and still drifts in closed loop, the policy *input* is the problem, not IQL. ``exclude`` hides
 observation columns from the clone (27-29: the action to be performed, state part 5), as
-``IQLConfig.actor_exclude_obs`` does for the IQL policy (README, "Deviations from the paper, and why
-(measured)").
+``IQLConfig.actor_exclude_obs`` does for the IQL policy (docs/deviations.md, "Deviations from the paper,
+and why (measured)").
 """
 
 from __future__ import annotations

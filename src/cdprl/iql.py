@@ -92,7 +92,8 @@ class IQLConfig:
     steps_per_epoch: int = 600
     # observation features the policy does not see (indices into the dataset's observation vector); the
     # critics always see the whole state. The cdprl configs drop the "action to be performed" (state part 5,
-    # columns 27-29): fed back through it, a policy copies its previous action and drifts (README).
+    # columns 27-29): fed back through it, a policy copies its previous action and drifts
+    # (docs/deviations.md).
     actor_exclude_obs: tuple[int, ...] = ()
     # the same for the critics (Q1, Q2, V): columns they do not see (default: they see everything)
     critic_exclude_obs: tuple[int, ...] = ()

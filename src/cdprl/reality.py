@@ -1,9 +1,9 @@
 """The reality gap: how the plant differs from the nominal model the controllers use (docs/design.md §3.5).
 
 A robot YAML's ``reality`` section lists each difference with its magnitude; every one can be switched off
-alone (``enabled: false`` in the YAML, or ``switch_off`` here), which is how the gap table of the README is
-measured.  :func:`true_model` turns the section into the concrete numbers the plant uses (anchor offsets are
-drawn once from ``seed`` so a robot's "true" geometry is fixed and reproducible).
+alone (``enabled: false`` in the YAML, or ``switch_off`` here), which is how the gap table of
+docs/deviations.md is measured.  :func:`true_model` turns the section into the concrete numbers the plant
+uses (anchor offsets are drawn once from ``seed`` so a robot's "true" geometry is fixed and reproducible).
 
 Gaps (all optional; absent = no gap):
 
